@@ -1,0 +1,97 @@
+"""Process runtime for the lab's nodes: init, one executor, own signal handling, clean shutdown.
+
+rclpy 9.1.2's default SIGINT handler races with running callbacks (a Ctrl-C
+then exits 1 most of the time), so rclpy is initialised with
+SignalHandlerOptions.NO and SIGINT/SIGTERM only set a flag that the spin loop
+reads between callbacks. One SingleThreadedExecutor serves every node of the
+process: the MultiThreadedExecutor of this rclpy starves 1 ms timers when a
+subscription shares it.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+__all__ = ["LabNode", "spin_until_done", "run_nodes", "EXIT_OK", "EXIT_INTERRUPTED", "EXIT_FAILED"]
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130  # shell convention for "ended by SIGINT", after a clean shutdown
+
+
+class LabNode(Protocol):
+    """What the runtime asks of a node beyond rclpy's Node (both optional)."""
+
+    def is_done(self) -> bool: ...
+
+    def finish(self) -> None: ...
+
+
+def _is_done(node: Node) -> bool:
+    probe = getattr(node, "is_done", None)
+    return bool(probe()) if probe is not None else False
+
+
+def spin_until_done(executor: SingleThreadedExecutor, nodes: Sequence[Node], stop: threading.Event,
+                    *, any_done: bool = False) -> None:
+    """Spin until `stop` is set or the nodes that can finish are done (all of them, or any)."""
+    finishing = [n for n in nodes if getattr(n, "is_done", None) is not None]
+    while not stop.is_set() and rclpy.ok():
+        executor.spin_once(timeout_sec=0.05)
+        if finishing:
+            states = [_is_done(n) for n in finishing]
+            if (any(states) if any_done else all(states)):
+                return
+
+
+def run_nodes(make_nodes: Callable[[], Sequence[Node]], argv: Sequence[str] | None = None,
+              *, any_done: bool = False) -> int:
+    """Run nodes in this process on one executor until done or interrupted; return the exit code."""
+    rclpy.init(args=list(argv) if argv is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    interrupted = threading.Event()
+
+    def on_signal(signum: int, _frame: object) -> None:
+        interrupted.set()
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    executor = SingleThreadedExecutor()
+    nodes: Sequence[Node] = []
+    code = EXIT_OK
+    try:
+        nodes = make_nodes()
+        for node in nodes:
+            executor.add_node(node)
+        spin_until_done(executor, nodes, stop, any_done=any_done)
+    except Exception as exc:  # a node's failure ends the process with a clear message and code
+        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        code = EXIT_FAILED
+    finally:
+        for node in nodes:
+            finish = getattr(node, "finish", None)
+            if finish is not None:
+                try:
+                    finish()
+                except Exception as exc:
+                    print(f"error while finishing {node.get_name()}: {exc}", file=sys.stderr)
+                    code = EXIT_FAILED
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if code == EXIT_OK and interrupted.is_set():
+        return EXIT_INTERRUPTED
+    return code

@@ -1,0 +1,85 @@
+"""Starting and supervising node processes without launch files.
+
+Each node runs in its own process; the supervisor forwards SIGINT/SIGTERM to
+all of them, waits for them to shut down cleanly (killing any that hang past
+a grace period) and returns one exit code: 0 when every process ended with 0,
+130 when the run was interrupted and every process shut down cleanly, else
+the first failing code. No ROS import.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+__all__ = ["ProcessSpec", "supervise"]
+
+EXIT_INTERRUPTED = 130
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    name: str
+    argv: Sequence[str]
+    env: Mapping[str, str] = field(default_factory=dict)
+    # The run ends when every process marked `ends_run` has ended; the others are then stopped.
+    ends_run: bool = True
+
+
+def python_module(name: str, module: str, *args: str, ends_run: bool = True) -> ProcessSpec:
+    return ProcessSpec(name, [sys.executable, "-m", module, *args], ends_run=ends_run)
+
+
+def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: float = 0.05) -> int:
+    interrupted = False
+
+    def on_signal(signum: int, _frame: object) -> None:
+        nonlocal interrupted
+        interrupted = True
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    try:
+        for spec in specs:
+            # Own process group: a Ctrl-C in the terminal reaches only the supervisor, which
+            # then stops the children in order instead of all of them racing at once.
+            procs[spec.name] = subprocess.Popen(list(spec.argv), env={**os.environ, **spec.env},
+                                                start_new_session=True)
+        enders = [spec.name for spec in specs if spec.ends_run]
+        while not interrupted and any(procs[n].poll() is None for n in enders):
+            failed = [n for n, p in procs.items() if p.poll() not in (None, 0)]
+            if failed:
+                print(f"supervisor: {failed[0]} exited with {procs[failed[0]].returncode}; stopping the others",
+                      file=sys.stderr)
+                break
+            time.sleep(poll_s)
+        _stop_all(procs, grace_s)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    codes = {n: p.returncode for n, p in procs.items()}
+    bad = {n: c for n, c in codes.items() if c not in (0, EXIT_INTERRUPTED, -signal.SIGTERM)}
+    if bad:
+        for n, c in bad.items():
+            print(f"supervisor: {n} ended with exit code {c}", file=sys.stderr)
+        return next(iter(bad.values())) if next(iter(bad.values())) > 0 else 1
+    return EXIT_INTERRUPTED if interrupted else 0
+
+
+def _stop_all(procs: Mapping[str, subprocess.Popen[bytes]], grace_s: float) -> None:
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + grace_s
+    for name, proc in procs.items():
+        try:
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            print(f"supervisor: {name} did not stop within {grace_s} s; killing it", file=sys.stderr)
+            proc.kill()
+            proc.wait()

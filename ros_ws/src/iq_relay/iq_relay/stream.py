@@ -1,0 +1,70 @@
+"""Sampled-value batches as the relays see them, and their validation.
+
+A `SampledValues` message becomes a `SampleBatch` of numpy arrays only after
+its structure is checked; a malformed message raises `StreamError` naming
+the stream, the batch and what is wrong. No rclpy import: the message is
+read by attribute, so recorded messages decode to the same batches.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from grid_sim.timebase import join_ns
+
+__all__ = ["StreamError", "SampleBatch", "batch_from_msg", "PHASE_FIELDS"]
+
+PHASE_FIELDS = ("va", "vb", "vc", "ia", "ib", "ic")
+
+
+class StreamError(ValueError):
+    """A sampled-value batch that cannot be used as it is."""
+
+
+@dataclass(frozen=True)
+class SampleBatch:
+    sv_id: str
+    conf_rev: int
+    first_sample: int
+    sample_rate_hz: float
+    stamp_ns: int  # time of the first sample
+    quality: int
+    v: np.ndarray  # (n, 3) phase-to-ground voltages, V
+    i: np.ndarray  # (n, 3) phase currents, A
+
+    @property
+    def n(self) -> int:
+        return int(self.v.shape[0])
+
+    @property
+    def end_sample(self) -> int:
+        """Counter of the sample after the last one of this batch."""
+        return self.first_sample + self.n
+
+
+def batch_from_msg(msg: Any) -> SampleBatch:
+    """Check a SampledValues message's structure and return its samples as arrays.
+
+    Raises StreamError for unequal or empty arrays or a sampling rate that is
+    not a positive finite number. The values themselves (NaN, quality) are
+    judged by the relay's stream supervision, which blocks rather than raises.
+    """
+    where = f"SampledValues sv_id={msg.sv_id!r} first_sample={msg.first_sample}"
+    lengths = {name: len(getattr(msg, name)) for name in PHASE_FIELDS}
+    if len(set(lengths.values())) != 1:
+        detail = ", ".join(f"{name} {n}" for name, n in lengths.items())
+        raise StreamError(f"{where}: arrays differ in length ({detail}); every array must hold one entry per sample")
+    n = lengths["va"]
+    if n == 0:
+        raise StreamError(f"{where}: the batch holds no samples")
+    rate = float(msg.sample_rate_hz)
+    if not (np.isfinite(rate) and rate > 0.0):
+        raise StreamError(f"{where}: sample_rate_hz must be a positive finite number, got {rate!r}")
+    v = np.column_stack([np.asarray(getattr(msg, name), dtype=np.float64) for name in ("va", "vb", "vc")])
+    i = np.column_stack([np.asarray(getattr(msg, name), dtype=np.float64) for name in ("ia", "ib", "ic")])
+    return SampleBatch(sv_id=str(msg.sv_id), conf_rev=int(msg.conf_rev), first_sample=int(msg.first_sample),
+                       sample_rate_hz=rate, stamp_ns=join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
+                       quality=int(msg.quality), v=v, i=i)

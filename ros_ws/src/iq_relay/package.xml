@@ -1,0 +1,21 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>iq_relay</name>
+  <version>0.1.0</version>
+  <description>Protection relay elements (TD21 incremental-quantity distance, quadrilateral distance), relay nodes, comparison logger, MCAP recorder and replay.</description>
+  <maintainer email="iq-relay-lab@example.org">IQ Relay Lab</maintainer>
+  <license>Apache-2.0</license>
+
+    <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>iq_msgs</exec_depend>
+  <exec_depend>grid_sim</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
