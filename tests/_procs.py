@@ -1,0 +1,35 @@
+"""Starting the lab's node processes from tests, in the test session's environment."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Mapping, Sequence
+
+
+def start(module: str, *args: str, env: Mapping[str, str] | None = None) -> subprocess.Popen[str]:
+    """Start `python -m module args` with the session's environment (its ROS domain) plus `env`."""
+    return subprocess.Popen([sys.executable, "-m", module, *args], env={**os.environ, **(env or {})},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> tuple[int, str, str]:
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f"{proc.args} did not end within {timeout_s} s\nstdout:\n{out}\nstderr:\n{err}")
+    return proc.returncode, out, err
+
+
+def last_json(stdout: str) -> dict:
+    lines = [line for line in stdout.splitlines() if line.startswith("{")]
+    assert lines, f"no JSON line in output:\n{stdout}"
+    return json.loads(lines[-1])
+
+
+def run_all(procs: Sequence[subprocess.Popen[str]], timeout_s: float = 60.0) -> list[tuple[int, str, str]]:
+    return [finish(p, timeout_s) for p in procs]
