@@ -92,7 +92,7 @@ def test_stall_is_reported_once_and_restarts_the_element() -> None:
     assert d.verdict is Verdict.RESET_AND_PROCESS and "stall" in d.reason
 
 
-@pytest.mark.parametrize("kwargs", [dict(rearm_samples=0), dict(rearm_samples=10, stall_timeout_s=0.0),
+@pytest.mark.parametrize("kwargs", [dict(rearm_samples=0), dict(rearm_samples=10, stall_timeout_s=-0.1),
                                     dict(rearm_samples=10, stall_timeout_s=float("nan"))])
 def test_bad_settings_are_refused(kwargs: dict) -> None:
     with pytest.raises(ValueError):
@@ -140,3 +140,17 @@ def test_fuzzed_streams_never_feed_bad_values_or_repeats(mutations: list[str]) -
             fed_until, good_since = None, None
         if m != "repeat" or first == nxt:
             nxt = max(nxt, b.end_sample)
+
+
+def test_unreadable_message_restarts_the_element_on_the_next_good_batch() -> None:
+    guard = StreamGuard(rearm_samples=REARM)
+    nxt = feed_good(guard, 0, 100)
+    guard.reject("arrays differ in length")
+    d = guard.judge(batch(nxt + N), 0.0)  # the unreadable batch held samples nxt..nxt+N-1
+    assert d.verdict is Verdict.RESET_AND_PROCESS and d.blocked
+
+
+def test_zero_stall_timeout_disables_stall_supervision() -> None:
+    guard = StreamGuard(rearm_samples=REARM, stall_timeout_s=0.0)
+    feed_good(guard, 0, 10)
+    assert guard.check_stall(1e6) is None

@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Trip.msg"
   "msg/FaultEvent.msg"
   "msg/RelayState.msg"
+  "msg/StreamProgress.msg"
   DEPENDENCIES builtin_interfaces std_msgs
 )
 

@@ -25,3 +25,6 @@ EVENTS_QOS = QoSProfile(
 STATE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1000,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+STREAM_PROGRESS = "/bus1/stream_progress"
+TEST_TRIPS = "/relays/test_trips"  # decisions made on test-flagged data: never to a live breaker

@@ -12,7 +12,11 @@ judges every batch before the element sees it:
 - test-flagged quality: the batch is processed, but whatever it decides is
   marked as test and never reaches a live breaker (IEC 61850-7-4 Beh/test);
 - no batch for longer than `stall_timeout_s`: reported as a stall (the caller
-  checks with `check_stall`), and the next batch restarts the element.
+  checks with `check_stall`), and the next batch restarts the element. A
+  timeout of 0 disables this, for streams that are not paced by a clock
+  (replay or simulation as fast as possible, where a pause is not a fault);
+- a message that cannot be read at all (`reject`): the element restarts on
+  the next good batch.
 
 No ROS import: the same guard runs in the nodes, in replay and in tests.
 """
@@ -61,8 +65,8 @@ class StreamGuard:
     def __post_init__(self) -> None:
         if self.rearm_samples < 1:
             raise ValueError(f"rearm_samples must be >= 1, got {self.rearm_samples}")
-        if not (math.isfinite(self.stall_timeout_s) and self.stall_timeout_s > 0):
-            raise ValueError(f"stall_timeout_s must be a positive number of seconds, got {self.stall_timeout_s}")
+        if not (math.isfinite(self.stall_timeout_s) and self.stall_timeout_s >= 0):
+            raise ValueError(f"stall_timeout_s must be >= 0 s (0: no stall supervision), got {self.stall_timeout_s}")
         self._expected: int | None = None
         self._rate: float | None = None
         self._sv_id: str | None = None
@@ -71,6 +75,7 @@ class StreamGuard:
         self._reason = _NO_DATA
         self._last_arrival_s: float | None = None
         self._stalled = False
+        self._restart = ""  # why the next good batch must restart the element
 
     @property
     def blocked_reason(self) -> str:
@@ -94,9 +99,8 @@ class StreamGuard:
             self._block(reason, self._expected)
             return GuardDecision(Verdict.RESET_AND_DROP, reason, test, True)
         restart = self._discontinuity(batch)
-        if self._stalled and not restart:
-            restart = "stream resumed after a stall"
-        self._stalled = False
+        restart = restart or self._restart
+        self._restart, self._stalled = "", False
         self._expected = batch.end_sample
         self._rate, self._sv_id, self._conf_rev = batch.sample_rate_hz, batch.sv_id, batch.conf_rev
         if restart:
@@ -112,14 +116,20 @@ class StreamGuard:
 
     def check_stall(self, now_s: float) -> str | None:
         """The stall reason once no batch arrived for stall_timeout_s (reported once per stall)."""
-        if self._last_arrival_s is None or self._stalled:
+        if self._last_arrival_s is None or self._stalled or self.stall_timeout_s == 0:
             return None
         if now_s - self._last_arrival_s > self.stall_timeout_s:
             self._stalled = True
+            self._restart = "stream resumed after a stall"
             reason = f"stream stalled: no batch for more than {self.stall_timeout_s * 1e3:.0f} ms"
             self._block(reason, self._expected or 0)
             return reason
         return None
+
+    def reject(self, reason: str) -> None:
+        """A message of the stream could not be read: block; the next good batch restarts the element."""
+        self._block(reason, self._expected or 0)
+        self._restart = f"stream resumed after an unreadable message ({reason})"
 
     def _block(self, reason: str, from_sample: int) -> None:
         self._reason = reason
