@@ -1,0 +1,41 @@
+"""Trip events: the edges of the per-loop operate signals, shared by the elements."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._frontend import LOOPS
+
+__all__ = ["TripEvent", "edge_events"]
+
+
+@dataclass(frozen=True)
+class TripEvent:
+    element: str  # "td21.zone1", "quad.zone1", "quad.zone2"
+    sample: int  # deciding sample, counted from construction / reset of the element
+    time_s: float  # sample / fs
+    loops: tuple[str, ...]  # loops that operated (operate) or dropped out (reset)
+    operate: bool  # True: trip; False: reset of a trip
+    criterion: str | None = None  # td21: "time" or "threshold"
+    time_from_disturbance_s: float | None = None  # td21: from the detector's pickup
+
+
+def edge_events(element: str, operated: np.ndarray, previous: np.ndarray, sample_start: int,
+                fs_hz: float, criterion: str | None = None,
+                disturbance_sample: int = -1) -> list[TripEvent]:
+    """Events at the rising (operate) and falling (reset) edges of `operated` (n, 6)."""
+    before = np.vstack((previous[None, :], operated[:-1]))
+    changed = operated != before
+    events: list[TripEvent] = []
+    for k in np.flatnonzero(changed.any(axis=1)):
+        sample = sample_start + int(k)
+        since = (sample - disturbance_sample) / fs_hz if disturbance_sample >= 0 else None
+        for operate in (True, False):
+            mask = changed[k] & (operated[k] == operate)
+            if mask.any():
+                events.append(TripEvent(element, sample, sample / fs_hz,
+                                        tuple(LOOPS[j] for j in np.flatnonzero(mask)), operate,
+                                        criterion, since))
+    return events

@@ -1,0 +1,336 @@
+"""Relay settings as validated, immutable objects.
+
+A relay is set with line totals (R1, L1, R0, L0 in Ω and H), its sampling
+rate and its element settings; every value is checked when the object is
+built, and a value out of range raises `SettingError` naming the setting and
+the allowed range. `from_line` builds the defaults of SPEC §2–§4 from a
+`grid_sim.system.LineData`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from scipy.signal import butter
+
+from ._errors import SettingError
+
+__all__ = [
+    "FrontEndSettings",
+    "TD21Settings",
+    "ZoneSettings",
+    "QuadSettings",
+    "CRITERIA",
+]
+
+# Trip criteria of the TD21 element (SPEC §3).
+CRITERIA = ("time", "threshold")
+
+# After construction or reset the Butterworth filter starts from rest; its
+# slowest pole pair (real part ω_c / 2 at 450 Hz, τ ≈ 0.7 ms) has decayed by
+# e^-14 after 10 ms, so data from then on is treated as settled.
+FILTER_SETTLE_S = 0.010
+
+
+def _require(ok: bool, owner: str, name: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise SettingError(f"{owner}.{name} = {value!r} is out of range; allowed: {allowed}")
+
+
+def _samples_per_cycle(owner: str, fs_hz: float, f_hz: float) -> int:
+    _require(f_hz > 0.0 and math.isfinite(f_hz), owner, "f_hz", f_hz, "> 0")
+    _require(fs_hz > 0.0 and math.isfinite(fs_hz), owner, "fs_hz", fs_hz, "> 0")
+    ratio = fs_hz / f_hz
+    n = round(ratio)
+    # The p-cycle memory and the full-cycle DFT need a whole number of samples a cycle.
+    _require(n >= 8 and abs(ratio - n) <= 1e-9 * ratio, owner, "fs_hz", fs_hz,
+             f"an integer multiple (>= 8) of f_hz = {f_hz!r}")
+    return int(n)
+
+
+def _check_line(owner: str, s: Any) -> None:
+    for name in ("r1_ohm", "l1_h", "r0_ohm", "l0_h"):
+        value = getattr(s, name)
+        _require(value > 0.0 and math.isfinite(value), owner, name, value, "> 0 (line total)")
+
+
+def _check_lowpass(owner: str, cutoff_hz: float, f_hz: float, fs_hz: float) -> None:
+    # Below Nyquist, and above the fundamental so the phasors are not attenuated away.
+    _require(f_hz < cutoff_hz < 0.5 * fs_hz, owner, "cutoff_hz", cutoff_hz,
+             f"({f_hz!r}, {0.5 * fs_hz!r}) Hz, between f_hz and fs_hz / 2")
+
+
+@dataclass(frozen=True)
+class FrontEndSettings:
+    """Front end of SPEC §2–§3: low-pass filter, p-cycle memory, disturbance detector."""
+
+    fs_hz: float
+    dv_pickup_v: float  # disturbance detector: |Δv| of any phase above this (V, instantaneous)
+    di_pickup_a: float  # ... or |Δi| of any phase above this (A, instantaneous)
+    f_hz: float = 50.0  # SPEC §1
+    cutoff_hz: float = 450.0  # SPEC §2
+    p_cycles: int = 2  # SPEC §2
+    freeze_memory: bool = True  # SPEC §3: freeze on by default
+    # Frozen memory repeats the pre-fault cycles; it drifts in phase from the
+    # real pre-fault voltage when the frequency moves (a GFM's droop does). At
+    # |Δf| ≤ 0.5 Hz, 60 ms keeps that drift ≤ 11°, and still gives the 10 ms
+    # time criterion two and a half cycles more than the 2-cycle live memory.
+    hold_time_s: float = 0.060
+    # The detector fires a few samples after inception (filter group delay
+    # ≈ 0.4 ms at 450 Hz plus the rise to the pickup); the frozen cycles end
+    # this long before detection so that no fault sample enters the reference.
+    guard_s: float = 0.001
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        self.samples_per_cycle  # validates fs_hz, f_hz
+        _check_lowpass(owner, self.cutoff_hz, self.f_hz, self.fs_hz)
+        _require(isinstance(self.p_cycles, (int, np.integer)) and self.p_cycles >= 1,
+                 owner, "p_cycles", self.p_cycles, "integer >= 1")
+        for name in ("dv_pickup_v", "di_pickup_a", "hold_time_s"):
+            value = getattr(self, name)
+            _require(value > 0.0 and math.isfinite(value), owner, name, value, "> 0")
+        _require(2 <= round(self.guard_s * self.fs_hz) < self.memory_samples, owner, "guard_s",
+                 self.guard_s, f"[{2 / self.fs_hz!r}, {self.p_cycles / self.f_hz!r}) s "
+                 "(at least 2 samples, less than the memory)")
+        _require(self.hold_samples >= 1, owner, "hold_time_s", self.hold_time_s, ">= one sample")
+
+    @cached_property
+    def samples_per_cycle(self) -> int:
+        return _samples_per_cycle(type(self).__name__, self.fs_hz, self.f_hz)
+
+    @property
+    def memory_samples(self) -> int:
+        return self.p_cycles * self.samples_per_cycle
+
+    @property
+    def guard_samples(self) -> int:
+        return int(round(self.guard_s * self.fs_hz))
+
+    @property
+    def hold_samples(self) -> int:
+        return int(round(self.hold_time_s * self.fs_hz))
+
+    @property
+    def arm_samples(self) -> int:
+        """Samples after reset before the memory holds settled data (+2 for the central difference)."""
+        return int(math.ceil(FILTER_SETTLE_S * self.fs_hz)) + self.memory_samples + 2
+
+    @cached_property
+    def sos(self) -> np.ndarray:
+        # SPEC §2: 3rd-order Butterworth low-pass.
+        return butter(3, self.cutoff_hz, btype="low", fs=self.fs_hz, output="sos")
+
+
+@dataclass(frozen=True)
+class TD21Settings:
+    """Time-domain incremental-quantity distance element (SPEC §3), six loops."""
+
+    r1_ohm: float  # line totals, positive and zero sequence
+    l1_h: float
+    r0_ohm: float
+    l0_h: float
+    fs_hz: float
+    dv_pickup_v: float
+    di_pickup_a: float
+    e_threshold_vs: float  # threshold criterion E_th (V·s)
+    f_hz: float = 50.0
+    reach: float = 0.8  # SPEC §1: m = 0.8 of the line
+    k_restraint: float = 1.0  # SPEC §3: K ≥ 1, default 1.0
+    p_cycles: int = 2  # SPEC §2
+    t_trip_s: float = 0.010  # SPEC §3: time-based criterion, one 100 Hz ripple period
+    criterion: str = "time"  # SPEC §3: which criterion the node publishes as the trip
+    cutoff_hz: float = 450.0
+    freeze_memory: bool = True
+    hold_time_s: float = FrontEndSettings.hold_time_s
+    guard_s: float = FrontEndSettings.guard_s
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        _check_line(owner, self)
+        _require(0.0 < self.reach < 1.5, owner, "reach", self.reach, "(0, 1.5) of the line")
+        _require(self.k_restraint >= 1.0 and math.isfinite(self.k_restraint), owner, "k_restraint",
+                 self.k_restraint, ">= 1")
+        _require(self.t_trip_s > 0.0 and math.isfinite(self.t_trip_s), owner, "t_trip_s",
+                 self.t_trip_s, "> 0")
+        _require(self.e_threshold_vs > 0.0 and math.isfinite(self.e_threshold_vs), owner,
+                 "e_threshold_vs", self.e_threshold_vs, "> 0")
+        _require(self.criterion in CRITERIA, owner, "criterion", self.criterion, f"one of {CRITERIA}")
+        self.frontend  # validates the front-end part
+        _require(self.trip_samples >= 1, owner, "t_trip_s", self.t_trip_s, ">= one sample period")
+
+    @cached_property
+    def frontend(self) -> FrontEndSettings:
+        return FrontEndSettings(
+            fs_hz=self.fs_hz, dv_pickup_v=self.dv_pickup_v, di_pickup_a=self.di_pickup_a,
+            f_hz=self.f_hz, cutoff_hz=self.cutoff_hz, p_cycles=self.p_cycles,
+            freeze_memory=self.freeze_memory, hold_time_s=self.hold_time_s, guard_s=self.guard_s)
+
+    @property
+    def trip_samples(self) -> int:
+        # The sum must be above zero for this many consecutive samples.
+        return int(math.ceil(self.t_trip_s * self.fs_hz - 1e-9))
+
+    @classmethod
+    def from_line(cls, line: Any, fs_hz: float, *, f_hz: float = 50.0, v_nominal_ll_v: float = 220e3,
+                  s_nominal_va: float = 300e6, **overrides: Any) -> "TD21Settings":
+        """Defaults of SPEC §3 for a `LineData`-like line at nominal voltage and power."""
+        v_peak = math.sqrt(2.0 / 3.0) * v_nominal_ll_v
+        i_peak = math.sqrt(2.0) * s_nominal_va / (math.sqrt(3.0) * v_nominal_ll_v)
+        values: dict[str, Any] = dict(
+            r1_ohm=line.r1_ohm, l1_h=line.l1_h, r0_ohm=line.r0_ohm, l0_h=line.l0_h,
+            fs_hz=fs_hz, f_hz=f_hz,
+            # Detector: 5 % of the nominal peak voltage or 10 % of the nominal
+            # peak current in two cycles is far above measurement noise and far
+            # above what load changes do in 40 ms, and below the increments
+            # of any fault of interest (a current-limited GFM moves the current
+            # little but the voltage a lot, hence the lower voltage pickup).
+            dv_pickup_v=0.05 * v_peak, di_pickup_a=0.10 * i_peak,
+            # E_th: an average excess of ψ_op over ψ_rst of 10 % of the nominal
+            # peak voltage for half a cycle (the time scale of T_trip).
+            e_threshold_vs=0.10 * v_peak * 0.5 / f_hz,
+        )
+        values.update(overrides)
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class ZoneSettings:
+    """One quadrilateral zone (SPEC §4); impedances in primary Ω on the R–X plane.
+
+    Reactance line through m·Z1 tilted down by `tilt_deg` towards +R;
+    right and left blinders parallel to the line angle, crossing the R axis
+    at +r_lg_ohm / +r_ll_ohm and −r_left_ohm; forward directional boundary
+    dir_min_deg ≤ arg Z ≤ dir_max_deg.
+    """
+
+    reach: float
+    tilt_deg: float
+    r_lg_ohm: float
+    r_ll_ohm: float
+    r_left_ohm: float
+    delay_s: float
+    dir_min_deg: float = -15.0  # SPEC §4
+    dir_max_deg: float = 115.0  # SPEC §4
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        _require(0.0 < self.reach < 1.5, owner, "reach", self.reach, "(0, 1.5) of the line")
+        _require(-45.0 <= self.tilt_deg <= 45.0, owner, "tilt_deg", self.tilt_deg, "[-45, 45] degrees")
+        for name in ("r_lg_ohm", "r_ll_ohm", "r_left_ohm"):
+            value = getattr(self, name)
+            _require(value > 0.0 and math.isfinite(value), owner, name, value, "> 0")
+        _require(self.delay_s >= 0.0 and math.isfinite(self.delay_s), owner, "delay_s", self.delay_s,
+                 ">= 0")
+        _require(-90.0 <= self.dir_min_deg < self.dir_max_deg <= 180.0, owner, "dir_min_deg/dir_max_deg",
+                 (self.dir_min_deg, self.dir_max_deg), "-90 <= dir_min_deg < dir_max_deg <= 180")
+
+
+# Quadrilateral defaults for the SPEC §1 line, set by the usual rules with
+# the SG source of SPEC §1 (tests/test_quad.py recomputes each rule):
+#
+# - reactance reach: zone 1 at 0.8, zone 2 at 1.2 of the line (SPEC §4: under-
+#   reach by 20 % for CT/VT/line-data errors; over-reach the remote bus by 20 %).
+# - tilt (the non-homogeneity / load-flow correction): the relay sees
+#   Z = m_f·Z1 + R_f·I_F / I_s, so a resistive fault moves away from m_f·Z1
+#   along arg(I_F / I_s). Exporting 1 pu, that angle is negative (the remote
+#   infeed lags the relay current): an external resistive fault would appear
+#   below a flat reactance line (over-reach). Rule: tilt the reactance line
+#   down by the most negative arg(I_F / I_s) for faults at the zone reach with
+#   0 < R_f ≤ 15 Ω (the design fault resistance, the largest of the SPEC fault
+#   matrix), from the analytical network, rounded up to 0.5°:
+#   zone 1: −17.19° → 17.5°. Zone 2: at the remote bus, the farthest point
+#   of this system (the network is not defined beyond it): −20.35° → 20.5°.
+# - right blinders: the design fault resistance as the relay sees it at the
+#   zone's reach, max R_f·|I_F / I_s| over R_f ≤ 15 Ω, plus 20 % margin,
+#   rounded up to 5 Ω: zone 1 36.0 Ω → 45 Ω; zone 2 (at the remote bus)
+#   52.4 Ω → 65 Ω. Both well inside the load-encroachment limit
+#   0.8·R_load = 0.8 × (220 kV)² / 300 MW ≈ 129 Ω.
+#   The LL loops get the LG values: the studied faults are balanced with R_f
+#   in each phase, so the LL loops see the same positive-sequence impedance
+#   as the LG loops (not the R_f / 2 of a phase-phase arc).
+# - left blinder: no fault resistance moves the impedance left of the line
+#   angle; it only has to hold solid faults on the line angle inside with a
+#   margin for transient phasor errors: 20 % of the line's X1 (8.7 Ω), rounded
+#   up to 9 Ω, more than the whole line's R1 (7.1 Ω). Same for both zones.
+# - directional: SPEC §4, −15° … 115°.
+# - delays: SPEC §4, 10 ms security time for zone 1, 300 ms for zone 2.
+QUAD_ZONE1 = dict(reach=0.8, tilt_deg=17.5, r_lg_ohm=45.0, r_ll_ohm=45.0, r_left_ohm=9.0, delay_s=0.010)
+QUAD_ZONE2 = dict(reach=1.2, tilt_deg=20.5, r_lg_ohm=65.0, r_ll_ohm=65.0, r_left_ohm=9.0, delay_s=0.300)
+
+
+@dataclass(frozen=True)
+class QuadSettings:
+    """Phasor-based quadrilateral distance element (SPEC §4), six loops, two zones."""
+
+    r1_ohm: float
+    l1_h: float
+    r0_ohm: float
+    l0_h: float
+    fs_hz: float
+    i_min_a: float  # loop current supervision: no impedance below this (A RMS)
+    zone1: ZoneSettings
+    zone2: ZoneSettings
+    f_hz: float = 50.0
+    cutoff_hz: float = 450.0  # the same anti-aliasing filter as TD21 (SPEC §2)
+    # SPEC §4 makes the mimic (DC-offset) filter an option; on by default because
+    # without it the decaying DC offset (τ = L1/R1 ≈ 19 ms) makes the full-cycle
+    # DFT over-reach transiently: a solid fault at m_f = 0.81 then operates
+    # zone 1 despite the 10 ms security time (tests/test_quad.py shows both).
+    mimic: bool = True
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        _check_line(owner, self)
+        self.samples_per_cycle
+        _check_lowpass(owner, self.cutoff_hz, self.f_hz, self.fs_hz)
+        _require(self.i_min_a > 0.0 and math.isfinite(self.i_min_a), owner, "i_min_a", self.i_min_a, "> 0")
+        for name in ("zone1", "zone2"):
+            _require(isinstance(getattr(self, name), ZoneSettings), owner, name, getattr(self, name),
+                     "a ZoneSettings")
+
+    @cached_property
+    def samples_per_cycle(self) -> int:
+        return _samples_per_cycle(type(self).__name__, self.fs_hz, self.f_hz)
+
+    @property
+    def arm_samples(self) -> int:
+        """Samples after reset before the DFT window holds settled data (+1 for the mimic)."""
+        return int(math.ceil(FILTER_SETTLE_S * self.fs_hz)) + self.samples_per_cycle + 1
+
+    @cached_property
+    def sos(self) -> np.ndarray:
+        return butter(3, self.cutoff_hz, btype="low", fs=self.fs_hz, output="sos")
+
+    @property
+    def z1_ohm(self) -> complex:
+        return complex(self.r1_ohm, 2.0 * math.pi * self.f_hz * self.l1_h)
+
+    @property
+    def z0_ohm(self) -> complex:
+        return complex(self.r0_ohm, 2.0 * math.pi * self.f_hz * self.l0_h)
+
+    @property
+    def k0(self) -> complex:
+        """Residual compensation factor (Z0 − Z1) / (3 Z1) of the line (SPEC §4)."""
+        return (self.z0_ohm - self.z1_ohm) / (3.0 * self.z1_ohm)
+
+    @classmethod
+    def from_line(cls, line: Any, fs_hz: float, *, f_hz: float = 50.0, v_nominal_ll_v: float = 220e3,
+                  s_nominal_va: float = 300e6, **overrides: Any) -> "QuadSettings":
+        """Defaults of SPEC §4 (the rules above QUAD_ZONE1) for a `LineData`-like line."""
+        i_nominal_a = s_nominal_va / (math.sqrt(3.0) * v_nominal_ll_v)
+        zone1, zone2 = ZoneSettings(**QUAD_ZONE1), ZoneSettings(**QUAD_ZONE2)
+        values: dict[str, Any] = dict(
+            r1_ohm=line.r1_ohm, l1_h=line.l1_h, r0_ohm=line.r0_ohm, l0_h=line.l0_h,
+            fs_hz=fs_hz, f_hz=f_hz, zone1=zone1, zone2=zone2,
+            # 10 % of nominal current: the usual minimum-current supervision of
+            # distance loops, below any fault current, above CT noise.
+            i_min_a=0.10 * i_nominal_a,
+        )
+        values.update(overrides)
+        return cls(**values)
