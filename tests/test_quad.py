@@ -1,0 +1,166 @@
+"""Quadrilateral element (SPEC §4): setting rules, characteristic, known answers, streaming."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from _relay_signals import balanced_fault_waveforms, batch_slices
+from grid_sim.system import DEFAULT_SYSTEM
+from iq_relay.core import (InputError, QuadElement, QuadSettings, iq_network, prefault, quad_initial_state,
+                           quad_step, zone_contains)
+
+S = DEFAULT_SYSTEM
+FS = 5000.0
+Q = QuadSettings.from_line(S.line, FS)
+ZL = S.z_line1_ohm
+M_F = (0.2, 0.45, 0.5, 0.6, 0.7, 0.75, 0.81, 0.9, 0.99)  # SPEC §1 fault matrix
+R_F = (0.0, 2.0, 5.0, 8.0, 10.0, 15.0)
+R_DESIGN = np.r_[1e-3, np.linspace(0.25, 15.0, 60)]  # 0 < R_f ≤ 15 Ω
+
+
+def resistive_term(m_f: float) -> np.ndarray:
+    """R_f · I_F / I_s = Z_app − m_f Z1 for the design fault resistances (SG source)."""
+    return iq_network(S, m_f=m_f, r_f_ohm=R_DESIGN).apparent_impedance_ohm - m_f * ZL
+
+
+def round_up(x: float, step: float) -> float:
+    return math.ceil(x / step - 1e-9) * step
+
+
+@pytest.mark.parametrize("zone, m_rule", [("zone1", 0.8), ("zone2", 1.0)])
+def test_settings_follow_the_rules(zone, m_rule):
+    z = getattr(Q, zone)
+    term = resistive_term(m_rule)
+    infeed = term / R_DESIGN
+    assert z.tilt_deg == round_up(-np.degrees(np.angle(infeed)).min(), 0.5)
+    assert z.r_lg_ohm == z.r_ll_ohm == round_up(1.2 * np.abs(term).max(), 5.0)
+    assert z.r_left_ohm == round_up(0.2 * ZL.imag, 1.0)
+    r_load = S.v_base_ll_v**2 / S.s_base_va
+    assert z.r_lg_ohm < 0.8 * r_load
+
+
+def test_sg_fault_matrix_steady_state():
+    # Dependable for every internal case, secure for every external one (SG source, steady state).
+    for m_f in M_F:
+        z = iq_network(S, m_f=m_f, r_f_ohm=np.array(R_F)).apparent_impedance_ohm
+        for ground in (True, False):
+            inside = zone_contains(Q.zone1, Q.z1_ohm, z, ground)
+            assert inside.all() if m_f < 0.8 else not inside.any(), (m_f, ground)
+            assert zone_contains(Q.zone2, Q.z1_ohm, z, ground).all()
+    load = prefault(S).v_bus1 / prefault(S).i_bus1
+    assert not zone_contains(Q.zone1, Q.z1_ohm, load) and not zone_contains(Q.zone2, Q.z1_ohm, load)
+
+
+def test_characteristic_boundaries():
+    z1 = Q.zone1
+    reach = 0.8 * ZL
+    down = np.exp(-1j * math.radians(z1.tilt_deg))
+    line = np.exp(1j * np.angle(ZL))
+    eps = 1e-6
+    cases = {
+        reach * (1 - eps): True, reach * (1 + eps): False,  # reactance line at m·Z1
+        reach + 10 * down - 1j * eps: True, reach + 10 * down + 1j * eps: False,  # its tilt
+        z1.r_lg_ohm - eps + 5 * line: True, z1.r_lg_ohm + eps + 5 * line: False,  # right blinder
+        -z1.r_left_ohm + eps + 30 * line: True, -z1.r_left_ohm - eps + 30 * line: False,  # left blinder
+        10 * np.exp(1j * math.radians(-14.9)): True, 10 * np.exp(1j * math.radians(-15.1)): False,
+        complex(np.nan, np.nan): False,
+    }
+    got = zone_contains(z1, Q.z1_ohm, np.array(list(cases)))
+    assert list(got) == list(cases.values())
+    # The LL loops use their own blinder setting.
+    narrow = dataclasses.replace(z1, r_ll_ohm=5.0)
+    point = np.array([20.0 + 5j])
+    assert zone_contains(narrow, Q.z1_ohm, point, True)[0] and not zone_contains(narrow, Q.z1_ohm, point, False)[0]
+
+
+def settle(m_f, r_f=0.0, mimic=True, t_end_s=0.3):
+    w = balanced_fault_waveforms(S, m_f=m_f, r_f_ohm=r_f, t_fault_s=0.1013, t_end_s=t_end_s)
+    out = QuadElement(QuadSettings.from_line(S.line, FS, mimic=mimic)).process(w.v, w.i)
+    return w, out
+
+
+@pytest.mark.parametrize("mimic", [True, False])
+@pytest.mark.parametrize("m_f", [0.2, 0.5, 0.75, 0.9])
+def test_apparent_impedance_settles_to_fault_distance(m_f, mimic):
+    _, out = settle(m_f, mimic=mimic)
+    assert np.abs(out.apparent_impedance[-1] / (m_f * ZL) - 1).max() < 0.01
+
+
+def test_apparent_impedance_settles_to_analytical_value_for_resistive_fault():
+    _, out = settle(0.5, 10.0)
+    expected = complex(iq_network(S, m_f=0.5, r_f_ohm=10.0).apparent_impedance_ohm)
+    assert np.abs(out.apparent_impedance[-1] / expected - 1).max() < 0.01
+
+
+@pytest.mark.parametrize("m_f", [0.2, 0.5, 0.7, 0.75])
+def test_zone1_trips_for_internal_solid_faults(m_f):
+    w, out = settle(m_f)
+    trips = [e for e in out.events if e.element == "quad.zone1" and e.operate]
+    assert trips and trips[0].sample - w.fault_sample <= 2 * 100
+
+
+@pytest.mark.parametrize("m_f", [0.81, 0.9, 0.99])
+def test_zone1_secure_for_external_solid_faults_zone2_after_its_delay(m_f):
+    w, out = settle(m_f, t_end_s=0.6)
+    assert not [e for e in out.events if e.element == "quad.zone1"]
+    zone2 = [e for e in out.events if e.element == "quad.zone2" and e.operate]
+    assert zone2 and 0.3 <= (zone2[0].sample - w.fault_sample) / FS < 0.35
+
+
+def test_without_mimic_the_dc_offset_overreaches_transiently():
+    # Why the mimic filter is on by default: 1 % beyond the reach, zone 1 operates anyway.
+    _, out = settle(0.81, mimic=False)
+    assert [e for e in out.events if e.element == "quad.zone1" and e.operate]
+
+
+FAULT = balanced_fault_waveforms(S, m_f=0.6, r_f_ohm=2.0, t_fault_s=0.0613, t_end_s=0.14)
+
+
+@settings(max_examples=20, deadline=None)
+@given(cuts=st.lists(st.integers(1, len(FAULT.t_s) - 1), max_size=15))
+def test_chunk_invariance(cuts):
+    whole, _ = quad_step(Q, quad_initial_state(Q), FAULT.v, FAULT.i)
+    state, parts, events = quad_initial_state(Q), [], []
+    for s in batch_slices(len(FAULT.t_s), cuts):
+        out, state = quad_step(Q, state, FAULT.v[s], FAULT.i[s])
+        parts.append(out)
+        events += out.events
+    for name in ("voltage_phasors", "current_phasors", "apparent_impedance"):
+        np.testing.assert_array_equal(np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name))
+    for zone in ("zone1", "zone2"):
+        np.testing.assert_array_equal(np.concatenate([p.pickup[zone] for p in parts]), whole.pickup[zone])
+        np.testing.assert_array_equal(np.concatenate([p.operated[zone] for p in parts]), whole.operated[zone])
+    assert tuple(events) == whole.events and whole.events
+
+
+def test_healthy_noisy_stream_never_trips_over_60_s():
+    w = balanced_fault_waveforms(S, m_f=0.5, t_fault_s=None, t_end_s=60.0, noise_pu=0.02,
+                                 rng=np.random.default_rng(11))
+    element = QuadElement(Q)
+    events = []
+    for s in batch_slices(len(w.t_s), list(range(1000, len(w.t_s), 1000))):
+        out = element.process(w.v[s], w.i[s])
+        events += out.events
+        assert not out.pickup["zone2"].any()
+    assert events == []
+    load = prefault(S).v_bus1 / prefault(S).i_bus1
+    assert abs(out.apparent_impedance[-1, 0] / load - 1) < 0.02  # it does measure the load
+
+
+def test_no_pickup_before_the_window_is_full_and_reset():
+    w = balanced_fault_waveforms(S, m_f=0.2, t_fault_s=0.0, t_end_s=0.1)
+    element = QuadElement(Q)
+    out = element.process(w.v, w.i)
+    assert not out.pickup["zone1"][:Q.arm_samples].any() and out.pickup["zone1"][Q.arm_samples:].any()
+    element.reset()
+    assert element.process(w.v, w.i).events == out.events
+
+
+def test_bad_input_raises():
+    with pytest.raises(InputError):
+        QuadElement(Q).process(np.full((3, 3), np.inf), np.zeros((3, 3)))
