@@ -110,10 +110,14 @@ class TestSystem:
     v_bus1_pu: float = 1.0  # SPEC §1
     e_grid_pu: float = 1.0  # SPEC §1: remote EMF 1.0 pu ∠0
     i_limit_pu: float = 1.2  # SPEC §1: both GFM limiters aim at 1.2 pu
+    # Not in SPEC (only the EMT needs it, for unbalanced faults): the grid's zero-sequence
+    # impedance. Assumed homogeneous in the zero sequence too, |Zg0| = 0.3 |Z_line0| at the
+    # line's zero-sequence angle, so the remote infeed has the line's own k0.
+    sir_grid0: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("f_hz", "s_base_va", "v_base_ll_v", "v_source_ll_v", "sir_source", "sir_grid",
-                     "v_bus1_pu", "e_grid_pu", "i_limit_pu"):
+                     "v_bus1_pu", "e_grid_pu", "i_limit_pu", "sir_grid0"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"TestSystem.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0.0 < self.transformer_leakage_pu < 0.2:
@@ -158,6 +162,11 @@ class TestSystem:
     def z_grid_ohm(self) -> complex:
         """Remote Thevenin impedance at the line angle (SPEC §1: homogeneous system)."""
         return cmath.rect(self.sir_grid * abs(self.z_line1_ohm), self.line_angle_rad)
+
+    @property
+    def z_grid0_ohm(self) -> complex:
+        """Remote Thevenin zero-sequence impedance (assumption, see sir_grid0)."""
+        return cmath.rect(self.sir_grid0 * abs(self.z_line0_ohm), cmath.phase(self.z_line0_ohm))
 
     @property
     def z_transformer_ohm(self) -> complex:

@@ -1,0 +1,271 @@
+"""Sending sources: SG (EMF behind impedance), GFM1 and GFM2 (grid-forming average models).
+
+All three sit behind the same network branch: the source impedance Zs (SIR_s =
+0.3 at the line angle, SPEC §1) and the Δ/Y0 transformer, both referred to
+220 kV. For the SG the EMF behind it is ideal; for a GFM it is the voltage of
+its filter capacitor, regulated by the converter, and Zs is the converter's
+output (grid-side) inductor, the place LTransformer has in the Dynawo model and
+lg in the NREL/D'Arco LCL filter.
+
+GFM structure (both, per unit on the converter base 300 MVA / 220 kV referred,
+stationary quantities as complex αβ space vectors, amplitude invariant):
+
+    bridge ─ l_f, r_f ─┬─ Zs ─ Δ/Y0 ─ bus 1        (l_f, r_f, c_f: Dynawo filter)
+                       c_f
+    P–f droop + power filter → θ;  Q–V droop → |v_ref|
+    voltage loop (dq PI on v_c, ωc_f decoupling, no i_o feed-forward) → i_ref
+    GFM1: circular limiter |i_ref| ≤ 1.2 pu keeping its angle, back-calculation anti-windup
+    GFM2: v_ref lowered by Zv·i_f, Zv = Rv (1 + j X/R), Rv = K_vi · max(|i_f|² − I_th², 0)
+          (Dynawo's virtual-impedance law), X/R of the line; plus an integrator of the
+          voltage error in the dq− frame, regulating the negative sequence separately
+    current loop (dq PI on i_f, v_c feed-forward, ωl_f decoupling) → bridge voltage,
+    sampled every control period and applied one period later (modulation delay), its
+    angle advanced by 1.5 periods to compensate that delay and the zero-order hold.
+
+The Δ/Y0 phase shift (±30°, opposite for the two sequences) is absorbed in the
+referred frame: every control law used is invariant under a constant rotation
+of the αβ frame, and the negative-sequence reference is zero.
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy.linalg import expm
+
+from grid_sim.system import OperatingPoint, TestSystem
+
+__all__ = ["SOURCES", "SG", "GFM1", "GFM2", "SgParameters", "GfmParameters", "SG_PARAMETERS",
+           "GFM1_PARAMETERS", "GFM2_PARAMETERS", "gfm_arrays", "gfm_control", "gfm_plant"]
+
+SG, GFM1, GFM2 = 0, 1, 2
+SOURCES = {"SG": SG, "GFM1": GFM1, "GFM2": GFM2}
+
+
+@dataclass(frozen=True)
+class SgParameters:
+    """SG: an ideal three-phase EMF behind its source impedance (SPEC §1); no other data."""
+
+    # The impedance is TestSystem.z_source_ohm (SIR_s = 0.3 at the line angle, SPEC §1);
+    # the EMF magnitude and angle come from the load flow (operating_point), which fixes
+    # P = 300 MW and |V_bus1| = 1 pu exactly.
+
+
+@dataclass(frozen=True)
+class GfmParameters:
+    """One parameter table per GFM; per unit on 300 MVA, 220 kV referred, time in s."""
+
+    # Power synchronisation and droops.
+    m_p: float = 0.02  # P–f droop pu/pu: Dynawo Mp = 0.02, NREL/D'Arco Rp = 0.02 (SPEC §1)
+    k_q: float = 0.05  # Q–V droop pu/pu: NREL/D'Arco kq (SPEC §1)
+    omega_power_filter: float = 2.0 * math.pi * 20.0  # rad/s, NREL/D'Arco ωf = 2π·20 (SPEC §1)
+    # LC filter (converter side), Dynawo GridFormingConverter values (SPEC §1).
+    l_f_pu: float = 0.15
+    r_f_pu: float = 0.005
+    c_f_pu: float = 0.066
+    # Loops by bandwidth with DPsim's design rule (SPEC §1): current Kp = Lf ωc, Ki = Rf ωc;
+    # voltage Kp = 2ζωn Cf, Ki = ωn² Cf (L, C in pu·s = pu / ω_base). The bandwidths are
+    # those of the NREL/D'Arco gains the SPEC cites (kpc = 1.27 on lf = 0.08 at 60 Hz gives
+    # ωc ≈ 6 krad/s; kpv = 0.59, kiv = 736 on cf = 0.074 give ωn ≈ 1.9 krad/s, ζ ≈ 0.8).
+    # DPsim's ωc ≈ 1.7 krad/s was tried and is unstable on this strong system: through the
+    # current loop's lag the i_o feed-forward loads the capacitor with Y_grid / ωc, a rotating
+    # "capacitance" ≈ 6 c_f at 1.7 krad/s, so ωc must be several krad/s (measured: 5–6 krad/s
+    # stable, ≤ 4 krad/s oscillates). ωn = ωc / 4 keeps the cascade separated; ζ = 0.7.
+    # Output-current feed-forward into the current reference: off, as in NREL/D'Arco
+    # (kffi = 0). With it on, the current loop's lag turns i_o into a negative-resistance-like
+    # load on c_f that grows with the grid admittance; a bolted fault (|Y| ≈ 12 pu) then
+    # destabilises an unlimited converter (measured), so the integrator carries i_o instead.
+    k_ffi: float = 0.0
+    omega_c: float = 6000.0
+    omega_n: float = 1500.0
+    zeta: float = 0.7
+    # Control sampling 20 kHz (10 kHz PWM, double update): with ωc = 6 krad/s the 1.5-period
+    # delay costs 26° of phase margin; at 10 kHz (48°) the loops oscillate (measured).
+    # SPEC §1: "a modulation delay of one control period is enough".
+    control_period_s: float = 50e-6
+    # GFM1: circular saturation at the SPEC's 1.2 pu (NREL "Magnitude" limiter).
+    circular_limit: bool = False
+    # GFM2: adaptive virtual impedance (Dynawo law); the threshold is the rated current
+    # (Dynawo IMaxVI = 1 pu); the gain K_vi is not a free constant: it is sized from the
+    # system so that a solid close-in fault settles at i_limit (SPEC §1), see k_vi().
+    virtual_impedance: bool = False
+    i_threshold_pu: float = 1.0
+    # Low-pass on the measured |i_f|² feeding the law. Around the 1.2 pu target the law's
+    # incremental gain d|Zv i|/d|i| is ≈ 6.8 times the loop's own impedance, so unfiltered it
+    # closes a loop far faster than the 1.5 krad/s voltage loop (measured: diverges); a
+    # 100 rad/s filter puts its crossover near 0.7 krad/s, below the voltage loop.
+    omega_vi: float = 100.0
+    # GFM2's separate negative-sequence voltage regulation: a second integrator of the
+    # voltage error in the dq− frame (a resonant term at −50 Hz), with the positive
+    # integrator's gain so both sequences see the same loop; the proportional part is shared.
+    negative_sequence: bool = False
+
+    def k_p_current(self, omega_base: float) -> float:
+        return self.l_f_pu / omega_base * self.omega_c
+
+    def k_i_current(self) -> float:
+        return self.r_f_pu * self.omega_c
+
+    def k_p_voltage(self, omega_base: float) -> float:
+        return 2.0 * self.zeta * self.omega_n * self.c_f_pu / omega_base
+
+    def k_i_voltage(self, omega_base: float) -> float:
+        return self.omega_n**2 * self.c_f_pu / omega_base
+
+    def k_vi(self, system: TestSystem, v_ref_pu: float) -> float:
+        """Rv per (pu current)² above threshold such that a bolted fault at bus 1 gives |i| = i_limit.
+
+        There the capacitor voltage v_ref − Zv i drives i through Zs + Zt alone:
+        |v_ref| = i_limit · |Zv + Zs + Zt|, Zv = Rv (1 + j X/R).
+        """
+        z_out = (system.z_source_ohm + system.z_transformer_ohm) / system.z_base_ohm
+        unit = complex(1.0, math.tan(system.line_angle_rad))
+        target = v_ref_pu / system.i_limit_pu
+        # |Rv·unit + z_out| = target, a quadratic in Rv; take its positive root.
+        a = abs(unit) ** 2
+        b = 2.0 * (unit.conjugate() * z_out).real
+        c = abs(z_out) ** 2 - target**2
+        r_v = (-b + math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+        return r_v / (system.i_limit_pu**2 - self.i_threshold_pu**2)
+
+
+SG_PARAMETERS = SgParameters()
+GFM1_PARAMETERS = GfmParameters(circular_limit=True)
+GFM2_PARAMETERS = GfmParameters(virtual_impedance=True, negative_sequence=True)
+
+# Layout of the GFM parameter vector handed to the kernel (indices are compile-time constants).
+(P_KIND, P_MP, P_WF, P_KQ, P_PREF, P_QREF, P_VREF, P_KPV, P_KIV, P_KPC, P_KIC, P_LF, P_CF,
+ P_IMAX, P_KAW, P_KVI, P_ITH, P_XR, P_WB, P_TC, P_NCTRL, P_VB, P_IB, P_KIN, P_WVI, P_KFFI) = range(26)
+P_AD, P_BD = 26, 30  # 2x2 ZOH matrices of the LC plant, row-major
+N_PARAM = P_BD + 4
+# Complex state vector.
+(Z_IF, Z_VC, Z_VB_HOLD, Z_VB_NEXT, Z_XV, Z_XI, Z_XVN, Z_IO_PREV) = range(8)
+N_ZSTATE = 8
+# Real state vector.
+R_THETA, R_PF, R_QF, R_OMEGA, R_I2F = range(5)
+N_RSTATE = 5
+
+
+def gfm_arrays(kind: int, params: GfmParameters, system: TestSystem, op: OperatingPoint,
+               dt_s: float, t0_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Parameter vector and steady-state initial state (at t0_s) of a GFM at the operating point.
+
+    Returns (params, complex state, real state). The references P_ref, Q_ref,
+    V_ref are the load-flow values at the capacitor, so the droops are at rest in the
+    pre-fault state and the SPEC operating point is the controller's own equilibrium.
+    """
+    wb = system.omega
+    v_b = math.sqrt(2.0) * system.v_base_phase_v
+    i_b = math.sqrt(2.0) * system.i_base_a
+    n_ctrl = max(1, round(params.control_period_s / dt_s))
+    t_c = n_ctrl * dt_s
+    # Phasors (RMS phase a) → pu space vectors at t = 0: |x| = peak / base peak.
+    vc0 = op.e_source * math.sqrt(2.0) / v_b
+    io0 = op.i_bus1 * math.sqrt(2.0) / i_b
+    if0 = io0 + 1j * params.c_f_pu * vc0
+    vb0 = vc0 + complex(params.r_f_pu, params.l_f_pu) * if0
+    s_c = vc0 * io0.conjugate()
+    v_ref = abs(vc0)
+    theta0 = cmath.phase(vc0) + wb * t0_s
+    rot = cmath.exp(1j * wb * t0_s)
+
+    k_pv, k_iv = params.k_p_voltage(wb), params.k_i_voltage(wb)
+    # Continuous LC plant in αβ (no rotation terms in the stationary frame), exact ZOH step.
+    a = np.array([[-wb * params.r_f_pu / params.l_f_pu, -wb / params.l_f_pu],
+                  [wb / params.c_f_pu, 0.0]])
+    b = np.array([[wb / params.l_f_pu, 0.0], [0.0, -wb / params.c_f_pu]])
+    m = expm(np.block([[a, b], [np.zeros((2, 4))]]) * dt_s)
+    p = np.zeros(N_PARAM)
+    p[P_KIND] = kind
+    p[P_MP], p[P_WF], p[P_KQ] = params.m_p, params.omega_power_filter, params.k_q
+    p[P_PREF], p[P_QREF], p[P_VREF] = s_c.real, s_c.imag, v_ref
+    p[P_KPV], p[P_KIV] = k_pv, k_iv
+    p[P_KPC], p[P_KIC] = params.k_p_current(wb), params.k_i_current()
+    p[P_LF], p[P_CF] = params.l_f_pu, params.c_f_pu
+    p[P_IMAX] = system.i_limit_pu if params.circular_limit else math.inf
+    # Back-calculation tracking time Kp/Ki (Åström & Hägglund's usual choice).
+    p[P_KAW] = k_iv / k_pv
+    p[P_KVI] = params.k_vi(system, v_ref) if params.virtual_impedance else 0.0
+    p[P_ITH] = params.i_threshold_pu
+    p[P_WVI] = params.omega_vi
+    p[P_KFFI] = params.k_ffi
+    p[P_XR] = math.tan(system.line_angle_rad)
+    p[P_WB], p[P_TC], p[P_NCTRL], p[P_VB], p[P_IB] = wb, t_c, n_ctrl, v_b, i_b
+    p[P_KIN] = k_iv if params.negative_sequence else 0.0
+    p[P_AD:P_AD + 4] = m[:2, :2].ravel()
+    p[P_BD:P_BD + 4] = m[:2, 2:].ravel()
+
+    z = np.zeros(N_ZSTATE, dtype=np.complex128)
+    z[Z_IF], z[Z_VC] = if0 * rot, vc0 * rot
+    # The queued bridge voltage is the one computed at t0 − T_c, advanced by 1.5 periods; the
+    # first control instant (t0) moves it to the hold before the plant first uses it.
+    vb_dq = vb0 * cmath.exp(-1j * cmath.phase(vc0))
+    z[Z_VB_NEXT] = vb_dq * cmath.exp(1j * (theta0 + 0.5 * wb * t_c))
+    z[Z_VB_HOLD] = z[Z_VB_NEXT]
+    # The voltage PI supplies the output current the feed-forward leaves out, the current
+    # PI the r_f drop.
+    z[Z_XV] = (1.0 - params.k_ffi) * io0 * cmath.exp(-1j * cmath.phase(vc0))
+    z[Z_XI] = params.r_f_pu * if0 * cmath.exp(-1j * cmath.phase(vc0))
+    z[Z_IO_PREV] = io0 * cmath.exp(1j * wb * (t0_s - dt_s))
+    r = np.zeros(N_RSTATE)
+    r[R_THETA], r[R_PF], r[R_QF], r[R_OMEGA], r[R_I2F] = theta0, s_c.real, s_c.imag, 1.0, abs(if0) ** 2
+    return p, z, r
+
+
+@numba.njit(cache=True)
+def gfm_plant(p: np.ndarray, z: np.ndarray, i_o: complex) -> None:
+    """Advance the LC filter one internal step with the held bridge voltage and the output current.
+
+    i_o is taken at mid-step by linear extrapolation of the network's solution, keeping the
+    converter-network interface second-order accurate.
+    """
+    i_mid = 1.5 * i_o - 0.5 * z[Z_IO_PREV]
+    i_f, v_c, v_b = z[Z_IF], z[Z_VC], z[Z_VB_HOLD]
+    z[Z_IF] = p[P_AD] * i_f + p[P_AD + 1] * v_c + p[P_BD] * v_b + p[P_BD + 1] * i_mid
+    z[Z_VC] = p[P_AD + 2] * i_f + p[P_AD + 3] * v_c + p[P_BD + 2] * v_b + p[P_BD + 3] * i_mid
+    z[Z_IO_PREV] = i_o
+
+
+@numba.njit(cache=True)
+def gfm_control(p: np.ndarray, z: np.ndarray, r: np.ndarray, i_o: complex) -> None:
+    """One control period: droops, voltage loop, limiter, current loop; queues the bridge voltage."""
+    t_c = p[P_TC]
+    theta = r[R_THETA]
+    rot = complex(math.cos(theta), -math.sin(theta))
+    v_c = z[Z_VC] * rot
+    i_f = z[Z_IF] * rot
+    i_out = i_o * rot
+    s = v_c * i_out.conjugate()
+    r[R_PF] += t_c * p[P_WF] * (s.real - r[R_PF])
+    r[R_QF] += t_c * p[P_WF] * (s.imag - r[R_QF])
+    omega = 1.0 + p[P_MP] * (p[P_PREF] - r[R_PF])
+    v_ref = complex(p[P_VREF] + p[P_KQ] * (p[P_QREF] - r[R_QF]), 0.0)
+    if p[P_KVI] > 0.0:
+        i2 = i_f.real * i_f.real + i_f.imag * i_f.imag
+        r[R_I2F] += t_c * p[P_WVI] * (i2 - r[R_I2F])
+        r_v = p[P_KVI] * max(r[R_I2F] - p[P_ITH] * p[P_ITH], 0.0)
+        v_ref -= complex(r_v, r_v * p[P_XR]) * i_f
+    e_v = v_ref - v_c
+    i_ref = p[P_KFFI] * i_out + 1j * omega * p[P_CF] * v_c + p[P_KPV] * e_v + z[Z_XV]
+    if p[P_KIN] > 0.0:
+        # dq− frame = dq+ rotated by 2θ; the positive-sequence error is a 2ω ripple there and
+        # zero in steady state, so this integrator settles on the negative sequence alone.
+        z[Z_XVN] += t_c * p[P_KIN] * e_v * (rot * rot).conjugate()
+        i_ref += z[Z_XVN] * rot * rot
+    i_lim = i_ref
+    mag = abs(i_ref)
+    if mag > p[P_IMAX]:
+        i_lim = i_ref * (p[P_IMAX] / mag)
+    z[Z_XV] += t_c * (p[P_KIV] * e_v + p[P_KAW] * (i_lim - i_ref))
+    e_i = i_lim - i_f
+    v_b = v_c + 1j * omega * p[P_LF] * i_f + p[P_KPC] * e_i + z[Z_XI]
+    z[Z_XI] += t_c * p[P_KIC] * e_i
+    advance = theta + 1.5 * omega * p[P_WB] * t_c
+    z[Z_VB_HOLD] = z[Z_VB_NEXT]
+    z[Z_VB_NEXT] = v_b * complex(math.cos(advance), math.sin(advance))
+    r[R_THETA] = theta + t_c * p[P_WB] * omega
+    r[R_OMEGA] = omega
