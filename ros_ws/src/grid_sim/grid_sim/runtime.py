@@ -10,9 +10,11 @@ subscription shares it.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
+import traceback
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
@@ -42,9 +44,13 @@ def _is_done(node: Node) -> bool:
 
 
 def spin_until_done(executor: SingleThreadedExecutor, nodes: Sequence[Node], stop: threading.Event,
-                    *, any_done: bool = False) -> None:
-    """Spin until `stop` is set or the nodes that can finish are done (all of them, or any)."""
-    finishing = [n for n in nodes if getattr(n, "is_done", None) is not None]
+                    *, any_done: bool = False, done_when: Sequence[str] | None = None) -> None:
+    """Spin until `stop` is set or the nodes that can finish are done (all of them, or any).
+
+    `done_when` names the nodes whose end ends the run (default: every node that has is_done()).
+    """
+    finishing = [n for n in nodes if getattr(n, "is_done", None) is not None
+                 and (done_when is None or n.get_name() in done_when)]
     while not stop.is_set() and rclpy.ok():
         executor.spin_once(timeout_sec=0.05)
         if finishing:
@@ -54,7 +60,7 @@ def spin_until_done(executor: SingleThreadedExecutor, nodes: Sequence[Node], sto
 
 
 def run_nodes(make_nodes: Callable[[], Sequence[Node]], argv: Sequence[str] | None = None,
-              *, any_done: bool = False) -> int:
+              *, any_done: bool = False, done_when: Sequence[str] | None = None) -> int:
     """Run nodes in this process on one executor until done or interrupted; return the exit code."""
     rclpy.init(args=list(argv) if argv is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
@@ -73,9 +79,11 @@ def run_nodes(make_nodes: Callable[[], Sequence[Node]], argv: Sequence[str] | No
         nodes = make_nodes()
         for node in nodes:
             executor.add_node(node)
-        spin_until_done(executor, nodes, stop, any_done=any_done)
+        spin_until_done(executor, nodes, stop, any_done=any_done, done_when=done_when)
     except Exception as exc:  # a node's failure ends the process with a clear message and code
         print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        if os.environ.get("IQ_LAB_TRACEBACK"):
+            traceback.print_exc()
         code = EXIT_FAILED
     finally:
         for node in nodes:

@@ -5,6 +5,8 @@ std_msgs/Header header
 
 string relay_id
 string element_kind       # "td21" or "quad"
+string[] elements         # the elements this relay decides with, e.g. ["quad.zone1", "quad.zone2"]
+string criterion          # TD21: the published criterion, "time" or "threshold"
 uint64 sample             # the sample the values belong to
 string[] loops            # loop names, the order of every array below
 

@@ -1,0 +1,249 @@
+"""grid_sim node: the EMT simulation of one scenario, published like a merging unit.
+
+Wiring only, around `grid_sim.emt.Simulator`:
+
+- `/bus1/sampled_values`: batches of `batch_size` samples (default 5 = 1 ms at 5 kHz);
+  sample k is stamped epoch + k/fs (grid_sim.timebase), epoch a real time;
+- `/grid_sim/fault_events` (transient-local): the case, the fault inception, trip
+  commands acted on and breaker pole openings — the ground truth the logger judges by;
+- pacing `realtime`: batches leave on the wall clock, like a merging unit;
+  pacing `max`: as fast as the slowest consumer keeps up, never faster. Flow
+  control is by credit: every consumer named in `lockstep_consumers` reports
+  `StreamProgress`; the node keeps at most `window_batches` batches in flight
+  beyond the slowest one, so no subscriber queue can overflow and no batch is lost;
+- closed loop: a `Trip` (operate, not test) from an accepted relay and element
+  commands the simulated breaker, which opens `breaker_time_s` later, each pole at
+  its current zero. In `max` pacing the command acts at the trip's deciding sample
+  (ideal communication: the same run gives the same result); in `realtime` at the
+  sample being simulated when the trip arrives (what a hardware loop would see).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+
+from grid_sim import topics
+from grid_sim.emt import Scenario, ScenarioError, Simulator
+from grid_sim.runtime import run_nodes
+from grid_sim.timebase import epoch_now_ns, sample_stamp_ns, split_ns
+from iq_msgs.msg import FaultEvent, SampledValues, StreamProgress, Trip
+
+__all__ = ["GridSimNode", "main"]
+
+PACINGS = ("realtime", "max")
+ZONE1_REACH = 0.8  # SPEC §1: zone 1 of both relays; the case's "expected" is judged against it
+
+
+def _descriptor(description: str, lo: float | None = None, hi: float | None = None,
+                integer: bool = False) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=description)
+    if lo is not None and hi is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
+
+
+_PARAMETERS: tuple[tuple[str, Any, ParameterDescriptor], ...] = (
+    ("source", "GFM2", _descriptor("sending source: SG, GFM1 or GFM2")),
+    ("fault_type", "ABCG", _descriptor("ABCG, ABC, AG, BC, BCG or none")),
+    ("m_f", 0.7, _descriptor("fault distance from the relay, per unit of line length, in (0, 1)", 0.0, 1.0)),
+    ("r_f_ohm", 5.0, _descriptor("fault resistance per phase (Ω)", 0.0, 1e4)),
+    ("inception_deg", 0.0, _descriptor("point-on-wave of v_a at inception (0°: positive-going zero)", -360.0, 360.0)),
+    ("prefault_s", 0.2, _descriptor("pre-fault time before the earliest inception (s)", 0.0, 3600.0)),
+    ("duration_s", 0.5, _descriptor("length of the run, pre-fault included (s)", 0.001, 86400.0)),
+    ("sample_rate_hz", 5000.0, _descriptor("merging-unit rate (Hz): 4000, 4800 or 5000", 1000.0, 20000.0)),
+    ("batch_size", 5, _descriptor("samples per SampledValues message", 1, 10000, integer=True)),
+    ("pacing", "max", _descriptor("realtime (wall clock) or max (as fast as the consumers keep up)")),
+    ("lockstep_consumers", [""], _descriptor("node names whose StreamProgress gates the stream (both pacings wait "
+                                             "for them to be ready; max pacing also for their progress)")),
+    ("window_batches", 20, _descriptor("max pacing: batches in flight beyond the slowest consumer", 1, 1000,
+                                       integer=True)),
+    ("start_timeout_s", 30.0, _descriptor("how long to wait for the consumers before failing (s)", 0.0, 3600.0)),
+    ("closed_loop", True, _descriptor("trips from accepted relays open the simulated breaker")),
+    ("breaker_time_s", 0.04, _descriptor("trip command to contact separation (s)", 0.0, 10.0)),
+    ("trip_relays", [""], _descriptor("relay ids whose trips the breaker accepts (empty: none)")),
+    ("trip_elements", ["td21.zone1", "quad.zone1"], _descriptor("elements whose trips the breaker accepts")),
+    ("case_id", "", _descriptor("case identifier in FaultEvent (default: from the scenario)")),
+    ("sv_id", "MU01_BUS1", _descriptor("svID of the published stream")),
+    ("epoch_ns", 0, _descriptor("time of sample 0, ns since the Unix epoch (0: now, rounded to the second)",
+                                0, 2**62, integer=True)),
+)
+
+
+class GridSimNode(Node):
+    def __init__(self, node_name: str = "grid_sim", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        for name, default, descriptor in _PARAMETERS:
+            self.declare_parameter(name, default, descriptor)
+        p = {name: self.get_parameter(name).value for name, _, _ in _PARAMETERS}
+        if p["pacing"] not in PACINGS:
+            raise ScenarioError(f"pacing must be one of {PACINGS}, got {p['pacing']!r}")
+        self.scenario = Scenario(source=p["source"], fault_type=p["fault_type"], m_f=p["m_f"],
+                                 r_f_ohm=p["r_f_ohm"], inception_deg=p["inception_deg"],
+                                 prefault_s=p["prefault_s"], duration_s=p["duration_s"],
+                                 sample_rate_hz=p["sample_rate_hz"], breaker_time_s=p["breaker_time_s"])
+        self._p = p
+        self._fs = float(p["sample_rate_hz"])
+        self._batch = int(p["batch_size"])
+        self._consumers = {c for c in p["lockstep_consumers"] if c}
+        self._accepted_relays = {r for r in p["trip_relays"] if r}
+        self._accepted_elements = set(p["trip_elements"])
+        self.case_id = p["case_id"] or (f"{p['source']}_{p['fault_type']}_m{p['m_f']:g}_r{p['r_f_ohm']:g}"
+                                        f"_{p['inception_deg']:g}deg")
+        if p["closed_loop"] and p["pacing"] == "max":
+            ahead_s = p["window_batches"] * self._batch / self._fs + 0.002  # + the simulator's filter look-ahead
+            if ahead_s >= p["breaker_time_s"]:
+                raise ScenarioError(f"window_batches × batch_size / fs + 2 ms = {ahead_s * 1e3:.1f} ms must stay below "
+                                    f"breaker_time_s = {p['breaker_time_s'] * 1e3:.1f} ms, or a trip could come "
+                                    "after its breaker instant was simulated")
+        self._sim = Simulator(self.scenario)
+        self.epoch_ns = int(p["epoch_ns"]) or epoch_now_ns()
+        self._total = self.scenario.n_samples
+        self._progress: dict[str, int] = {}
+        self._events_published = 0
+        self._trip_commanded = False
+        self._started_at: float | None = None
+        self._sent_batches = 0
+        self._wait_since = time.monotonic()
+        self._finished_at: float | None = None
+        self.departures_ns: list[int] = []  # wall clock of each batch's publish, for the jitter benchmark
+        self.late_trips = 0
+
+        self._sv_pub = self.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
+        self._event_pub = self.create_publisher(FaultEvent, topics.FAULT_EVENTS, topics.EVENTS_QOS)
+        self.create_subscription(StreamProgress, topics.STREAM_PROGRESS, self._on_progress, topics.EVENTS_QOS)
+        if p["closed_loop"]:
+            self.create_subscription(Trip, topics.TRIPS, self._on_trip, topics.EVENTS_QOS)
+        self._publish_event(FaultEvent.EVENT_CASE_START, 0)
+        self.create_timer(self._batch / self._fs if p["pacing"] == "realtime" else 0.001, self._tick)
+
+    # --- pacing --------------------------------------------------------------------------------
+    def _ready(self) -> bool:
+        if self._consumers - self._progress.keys():
+            if time.monotonic() - self._wait_since > self._p["start_timeout_s"]:
+                missing = sorted(self._consumers - self._progress.keys())
+                raise TimeoutError(f"consumers {missing} did not report within {self._p['start_timeout_s']} s")
+            return False
+        if not self._consumers and self._sv_pub.get_subscription_count() == 0:
+            return False  # nobody listens yet: a merging unit on an empty network would lose the run
+        return True
+
+    def _tick(self) -> None:
+        if self._finished_at is not None:
+            return
+        if self._started_at is None:
+            if not self._ready():
+                return
+            self._started_at = time.monotonic()
+        if self._p["pacing"] == "realtime":
+            due = int((time.monotonic() - self._started_at) * self._fs / self._batch) + 1
+            while self._sent_batches < due and not self._all_sent():
+                self._send_batch()
+        else:
+            self._send_max()
+        if self._all_sent() and self._consumers_done():
+            self._publish_event(FaultEvent.EVENT_CASE_END, self._total)
+            self._finished_at = time.monotonic()
+
+    def _send_max(self) -> None:
+        window = int(self._p["window_batches"]) * self._batch
+        while not self._all_sent():
+            slowest = min(self._progress.values(), default=self._sim.next_sample)
+            if self._consumers and self._sim.next_sample - slowest >= window:
+                return
+            self._send_batch()
+
+    def _all_sent(self) -> bool:
+        return self._sim.next_sample >= self._total
+
+    def _consumers_done(self) -> bool:
+        return all(self._progress.get(c, 0) >= self._total for c in self._consumers)
+
+    def _on_progress(self, msg: StreamProgress) -> None:
+        if msg.consumer in self._consumers:
+            self._progress[msg.consumer] = max(self._progress.get(msg.consumer, 0), int(msg.next_sample))
+            if self._started_at is not None and self._p["pacing"] == "max":
+                self._tick()
+
+    def _send_batch(self) -> None:
+        first = self._sim.next_sample
+        n = min(self._batch, self._total - first)
+        b = self._sim.advance(n)
+        msg = SampledValues(sv_id=self._p["sv_id"], conf_rev=1, first_sample=first, sample_rate_hz=self._fs,
+                            smp_synch=SampledValues.SMP_SYNCH_GLOBAL, quality=SampledValues.VALIDITY_GOOD)
+        msg.header.frame_id = "bus1"
+        msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(sample_stamp_ns(self.epoch_ns, first, self._fs))
+        msg.va, msg.vb, msg.vc = b.v[:, 0].tolist(), b.v[:, 1].tolist(), b.v[:, 2].tolist()
+        msg.ia, msg.ib, msg.ic = b.i[:, 0].tolist(), b.i[:, 1].tolist(), b.i[:, 2].tolist()
+        self._sv_pub.publish(msg)
+        self.departures_ns.append(time.monotonic_ns())
+        self._sent_batches += 1
+        self._publish_sim_events()
+
+    # --- ground truth and the breaker --------------------------------------------------------------
+    def _publish_sim_events(self) -> None:
+        events = self._sim.events
+        for ev in events[self._events_published:]:
+            if ev.kind == "fault_inception":
+                self._publish_event(FaultEvent.EVENT_FAULT_INCEPTION, ev.sample)
+            else:
+                self._publish_event(FaultEvent.EVENT_BREAKER_OPEN, ev.sample, poles=(ev.pole or "").upper(),
+                                    stamp_ns=self.epoch_ns + round(ev.t_s * 1e9))
+        self._events_published = len(events)
+
+    def _on_trip(self, msg: Trip) -> None:
+        if self._trip_commanded or not msg.operate or msg.test:
+            return
+        if msg.relay_id not in self._accepted_relays or msg.element not in self._accepted_elements:
+            self.get_logger().warning(f"trip from {msg.relay_id!r} {msg.element!r} not accepted by the breaker "
+                                      f"(accepted relays: {sorted(self._accepted_relays)})")
+            return
+        now = self._sim.next_sample
+        at = int(msg.sample) if self._p["pacing"] == "max" else now
+        if at + round(self.scenario.breaker_time_s * self._fs) < now:
+            self.late_trips += 1
+            self.get_logger().error(f"trip at sample {msg.sample} arrived after its breaker instant was simulated "
+                                    f"(now {now}); acting at once")
+        self._sim.trip(at_sample=max(at, 0))
+        self._trip_commanded = True
+        self._publish_event(FaultEvent.EVENT_TRIP_COMMAND, at, relay_id=msg.relay_id)
+
+    def _publish_event(self, event: int, sample: int, *, poles: str = "", relay_id: str = "",
+                       stamp_ns: int | None = None) -> None:
+        sc = self.scenario
+        msg = FaultEvent(event=event, case_id=self.case_id, source_kind=sc.source, fault_type=sc.fault_type,
+                         m_f=sc.m_f, r_f_ohm=sc.r_f_ohm, inception_deg=sc.inception_deg, reach_m=ZONE1_REACH,
+                         sample_rate_hz=self._fs, sample=sample, poles=poles, relay_id=relay_id)
+        inception = next((e for e in self._sim.events if e.kind == "fault_inception"), None)
+        if inception is not None:
+            msg.inception_sample = inception.sample
+            msg.inception_stamp.sec, msg.inception_stamp.nanosec = split_ns(self.epoch_ns + round(inception.t_s * 1e9))
+        msg.header.frame_id = "bus1"
+        stamp = stamp_ns if stamp_ns is not None else sample_stamp_ns(self.epoch_ns, sample, self._fs)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(stamp)
+        self._event_pub.publish(msg)
+
+    # --- the runtime's questions ----------------------------------------------------------------
+    def is_done(self) -> bool:
+        # Linger a little after the end so the last messages are acknowledged before the process ends.
+        return self._finished_at is not None and time.monotonic() - self._finished_at > 0.5
+
+    def finish(self) -> None:
+        self.get_logger().info(f"published {self._sent_batches} batches ({self._sim.next_sample} samples)"
+                               + (f", {self.late_trips} late trips" if self.late_trips else ""))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_nodes(lambda: [GridSimNode()], argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

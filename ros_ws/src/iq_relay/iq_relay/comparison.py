@@ -1,0 +1,150 @@
+"""Relay comparison: one tidy row per case and relay element, judged against the known fault.
+
+The same judgement serves the live comparison logger, replays and offline
+sweeps, so a number in a table means the same thing wherever it came from.
+No ROS import.
+
+Expected outcome of an element with reach m_reach (per unit of line length)
+for a fault at m_f: "internal" when m_f < m_reach (it must trip), "external"
+otherwise (it must not); a run with no fault is "no fault" (must not trip).
+Verdicts: correct trip, missed trip, overreach (tripped for an external
+fault), spurious trip (tripped with no fault, or before the fault began),
+correct restraint. A time-delayed element (zone 2) whose fault was gone
+before its delay ran out (cleared by the breaker, or the run ended) is not
+judged: expected "not required", verdict "not judged"; a trip of it all the
+same is a spurious trip.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+__all__ = ["CaseInfo", "ComparisonRow", "judge", "element_reach", "write_rows", "format_table",
+           "summarise", "COLUMNS"]
+
+# Zone reaches of the elements, per unit of line length (SPEC §1, §4), and zone 2's delay (SPEC §4).
+ZONE1_REACH = 0.8
+ZONE2_REACH = 1.2
+ZONE2_DELAY_S = 0.300
+# A delayed zone needs its delay plus one DFT window of the fault before it can be judged.
+ZONE_DELAY_MARGIN_S = 0.020
+
+
+@dataclass(frozen=True)
+class CaseInfo:
+    case_id: str
+    source: str
+    fault_type: str
+    m_f: float
+    r_f_ohm: float
+    inception_deg: float
+    sample_rate_hz: float
+    inception_sample: int | None  # None: no fault was applied
+    fault_duration_s: float | None = None  # inception to clearing (breaker) or to the end of the run
+
+
+@dataclass(frozen=True)
+class ComparisonRow:
+    case_id: str
+    source: str
+    fault_type: str
+    m_f: float
+    r_f_ohm: float
+    inception_deg: float
+    relay: str
+    element: str
+    criterion: str
+    expected: str  # "internal", "external", "no fault"
+    tripped: bool
+    trip_time_ms: float | None  # deciding sample minus inception sample, in ms
+    verdict: str
+
+
+COLUMNS = tuple(f.name for f in fields(ComparisonRow))
+
+
+def element_reach(element: str, zone1_reach: float = ZONE1_REACH) -> float:
+    return ZONE2_REACH if element.endswith("zone2") else zone1_reach
+
+
+def element_delay_s(element: str) -> float:
+    """The default time delay of an element (SPEC §4: zone 2, 300 ms); 0 for instantaneous zones."""
+    return ZONE2_DELAY_S if element.endswith("zone2") else 0.0
+
+
+def judge(case: CaseInfo, relay: str, element: str, criterion: str, trip_sample: int | None,
+          zone1_reach: float = ZONE1_REACH) -> ComparisonRow:
+    """The row for one element in one case, given its first trip's deciding sample (or None)."""
+    faulted = case.fault_type != "none" and case.inception_sample is not None
+    if not faulted:
+        expected = "no fault"
+    elif case.fault_duration_s is not None and case.fault_duration_s < element_delay_s(element) + ZONE_DELAY_MARGIN_S:
+        expected = "not required"
+    else:
+        expected = "internal" if case.m_f < element_reach(element, zone1_reach) else "external"
+    tripped = trip_sample is not None
+    trip_time_ms = None
+    if tripped and faulted:
+        trip_time_ms = (trip_sample - case.inception_sample) * 1e3 / case.sample_rate_hz
+    if expected == "not required":
+        verdict = "spurious trip" if tripped else "not judged"
+    elif not tripped:
+        verdict = "missed trip" if expected == "internal" else "correct restraint"
+    elif expected == "no fault" or (trip_time_ms is not None and trip_time_ms < 0):
+        verdict = "spurious trip"
+    else:
+        verdict = "correct trip" if expected == "internal" else "overreach"
+    return ComparisonRow(case.case_id, case.source, case.fault_type, case.m_f, case.r_f_ohm, case.inception_deg,
+                         relay, element, criterion, expected, tripped, trip_time_ms, verdict)
+
+
+def write_rows(rows: Sequence[ComparisonRow], out_dir: Path, stem: str = "comparison") -> tuple[Path, Path]:
+    """Write rows as CSV and JSON (overwriting); returns both paths."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv_path, json_path = out_dir / f"{stem}.csv", out_dir / f"{stem}.json"
+    with csv_path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS)
+        writer.writeheader()
+        for row in rows:
+            d = asdict(row)
+            d["trip_time_ms"] = "" if row.trip_time_ms is None else f"{row.trip_time_ms:.3f}"
+            writer.writerow(d)
+    json_path.write_text(json.dumps([asdict(r) for r in rows], indent=1) + "\n")
+    return csv_path, json_path
+
+
+def format_table(rows: Iterable[ComparisonRow]) -> str:
+    header = ("case", "relay", "element", "crit.", "expected", "tripped", "t_trip ms", "verdict")
+    body = [(r.case_id, r.relay, r.element, r.criterion or "-", r.expected, "yes" if r.tripped else "no",
+             "-" if r.trip_time_ms is None else f"{r.trip_time_ms:.1f}", r.verdict) for r in rows]
+    widths = [max(len(h), *(len(b[k]) for b in body)) if body else len(h) for k, h in enumerate(header)]
+    line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths))  # noqa: E731
+    return "\n".join([line(header), line(tuple("-" * w for w in widths)), *(line(b) for b in body)])
+
+
+def summarise(rows: Iterable[ComparisonRow]) -> dict[tuple[str, str, str], dict[str, float]]:
+    """Per (relay, element, criterion): dependability and security in percent, mean trip time.
+
+    Dependability = correct trips / internal cases; security = correct
+    restraints / cases that must not trip (external and no-fault).
+    """
+    groups: dict[tuple[str, str, str], list[ComparisonRow]] = {}
+    for r in rows:
+        groups.setdefault((r.relay, r.element, r.criterion), []).append(r)
+    out = {}
+    for key, rs in groups.items():
+        internal = [r for r in rs if r.expected == "internal"]
+        restrain = [r for r in rs if r.expected in ("external", "no fault")]
+        times = [r.trip_time_ms for r in internal if r.tripped and r.trip_time_ms is not None]
+        out[key] = {
+            "cases": len(rs),
+            "dependability_pct": 100.0 * sum(r.tripped for r in internal) / len(internal) if internal else math.nan,
+            "security_pct": 100.0 * sum(not r.tripped for r in restrain) / len(restrain) if restrain else math.nan,
+            "mean_trip_time_ms": sum(times) / len(times) if times else math.nan,
+        }
+    return out

@@ -1,0 +1,156 @@
+"""The whole node graph for one scenario, started without launch files.
+
+    python -m iq_relay.graph [--single-process] [--source GFM2 --fault ABCG --mf 0.7 --rf 5 ...]
+
+Nodes: grid_sim (the merging unit and the breaker), the relays (TD21 with the
+time criterion, TD21 with the threshold criterion, the quadrilateral), the
+comparison logger and the MCAP recorder. By default every node is its own
+process, supervised (grid_sim.supervisor); `--single-process` runs them all in
+this process on one executor. Ctrl-C stops everything cleanly (exit 130).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from grid_sim.domains import claim_domain
+from grid_sim.supervisor import ProcessSpec, supervise
+
+__all__ = ["NodeSpec", "default_graph", "main"]
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    name: str
+    module: str  # python -m MODULE [args] --ros-args ...
+    args: tuple[str, ...] = ()
+    params: dict[str, Any] = field(default_factory=dict)
+    ends_run: bool = False  # the run is over when every such node has ended
+
+    def ros_args(self) -> list[str]:
+        out = ["--ros-args", "-r", f"__node:={self.name}"]
+        for key, value in self.params.items():
+            out += ["-p", f"{key}:={_yaml(value)}"]
+        return out
+
+
+def _yaml(value: Any) -> str:
+    # ROS parameter values on the command line are YAML; json is YAML for these types.
+    return json.dumps(value) if not isinstance(value, str) else value
+
+
+@dataclass(frozen=True)
+class Relay:
+    relay_id: str
+    kind: str  # "td21" or "quad"
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+DEFAULT_RELAYS = (
+    Relay("td21_time", "td21", {"criterion": "time"}),
+    Relay("td21_threshold", "td21", {"criterion": "threshold"}),
+    Relay("quad", "quad"),
+)
+
+
+def default_graph(args: argparse.Namespace, out_dir: Path, relays: Sequence[Relay] = DEFAULT_RELAYS) -> list[NodeSpec]:
+    realtime = args.pacing == "realtime"
+    consumers = [r.relay_id for r in relays] + (["mcap_recorder"] if args.record else [])
+    nodes = [NodeSpec("grid_sim", "grid_sim.node", params=dict(
+        source=args.source, fault_type=args.fault, m_f=args.mf, r_f_ohm=args.rf, inception_deg=args.inception,
+        prefault_s=args.prefault, duration_s=args.duration, sample_rate_hz=args.sample_rate,
+        batch_size=args.batch_size, pacing=args.pacing, lockstep_consumers=consumers,
+        closed_loop=args.closed_loop, breaker_time_s=args.breaker_time,
+        trip_relays=[r.relay_id for r in relays]), ends_run=True)]
+    for r in relays:
+        nodes.append(NodeSpec(r.relay_id, "iq_relay.nodes.relay", (r.kind,), params=dict(
+            relay_id=r.relay_id, stall_timeout_s=0.1 if realtime else 0.0, **r.params)))
+    nodes.append(NodeSpec("comparison_logger", "iq_relay.nodes.logger", params=dict(
+        out_dir=str(out_dir), exit_after_cases=1), ends_run=True))
+    if args.record:
+        nodes.append(NodeSpec("mcap_recorder", "iq_relay.nodes.recorder", ("--out", str(out_dir / "bag")),
+                              params=dict(report_progress=True)))
+    return nodes
+
+
+def _run_processes(nodes: Sequence[NodeSpec]) -> int:
+    return supervise([ProcessSpec(n.name, [sys.executable, "-m", n.module, *n.args, *n.ros_args()],
+                                  ends_run=n.ends_run) for n in nodes])
+
+
+def _run_single_process(nodes: Sequence[NodeSpec]) -> int:
+    from rclpy.parameter import Parameter
+
+    from grid_sim.node import GridSimNode
+    from grid_sim.runtime import run_nodes
+    from iq_relay.nodes.logger import ComparisonLogger
+    from iq_relay.nodes.relay import KINDS
+
+    def make() -> list[Any]:
+        made = []
+        for n in nodes:
+            overrides = [Parameter(k, value=v) for k, v in n.params.items()]
+            if n.module == "grid_sim.node":
+                made.append(GridSimNode(n.name, parameter_overrides=overrides))
+            elif n.module == "iq_relay.nodes.relay":
+                made.append(KINDS[n.args[0]](n.name, parameter_overrides=overrides))
+            elif n.module == "iq_relay.nodes.logger":
+                made.append(ComparisonLogger(n.name, parameter_overrides=overrides))
+            elif n.module == "iq_relay.nodes.recorder":
+                from iq_relay.nodes.recorder import McapRecorder
+                made.append(McapRecorder(n.name, out_dir=n.args[1], parameter_overrides=overrides))
+        return made
+
+    # The run ends when grid_sim and the logger are done; the recorder and relays then stop.
+    return run_nodes(make, [], done_when=[n.name for n in nodes if n.ends_run])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="scripts/run", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--source", default="GFM2", choices=("SG", "GFM1", "GFM2"), help="sending source")
+    p.add_argument("--fault", default="ABCG", choices=("ABCG", "ABC", "AG", "BC", "BCG", "none"), help="fault type")
+    p.add_argument("--mf", type=float, default=0.7, help="fault distance, per unit of line length")
+    p.add_argument("--rf", type=float, default=5.0, help="fault resistance per phase, Ω")
+    p.add_argument("--inception", type=float, default=0.0, help="point-on-wave of v_a at inception, degrees")
+    p.add_argument("--prefault", type=float, default=0.2, help="pre-fault time, s")
+    p.add_argument("--duration", type=float, default=0.5, help="run length, s")
+    p.add_argument("--sample-rate", type=float, default=5000.0, help="merging-unit rate, Hz")
+    p.add_argument("--batch-size", type=int, default=5, help="samples per message")
+    p.add_argument("--pacing", default="max", choices=("max", "realtime"),
+                   help="max: as fast as every consumer keeps up; realtime: on the wall clock")
+    p.add_argument("--breaker-time", type=float, default=0.04, help="trip to contact separation, s")
+    p.add_argument("--open-loop", dest="closed_loop", action="store_false", help="trips do not open the breaker")
+    p.add_argument("--no-record", dest="record", action="store_false", help="do not record to MCAP")
+    p.add_argument("--single-process", action="store_true", help="all nodes in this process on one executor")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: out/<time>_<case>)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    stamp = _dt.datetime.now().strftime("%Y%m%d_%H%M%S")
+    out_dir = args.out or Path("out") / f"{stamp}_{args.source}_{args.fault}_m{args.mf:g}_r{args.rf:g}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    claim = None if "ROS_DOMAIN_ID" in os.environ else claim_domain()
+    print(f"run: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, output in {out_dir}", file=sys.stderr, flush=True)
+    try:
+        nodes = default_graph(args, out_dir.resolve())
+        code = _run_single_process(nodes) if args.single_process else _run_processes(nodes)
+    finally:
+        if claim is not None:
+            claim.release()
+    print(f"run: files in {out_dir}: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), file=sys.stderr)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""ROS 2 nodes of IQ Relay Lab: thin adapters around the ROS-free cores."""

@@ -1,0 +1,85 @@
+"""Node settings as ROS parameters: declared with descriptors and ranges, validated by the cores.
+
+The ranges in the descriptors are the outer envelope a user sees with
+`ros2 param describe`; the settings objects of the cores are the authority:
+a value (at start or on change) is accepted only if the settings built with
+it validate, and a refusal carries the core's reason, which names the
+setting and its allowed range.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+__all__ = ["ParamSpec", "ValidatedParameters"]
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    default: float | int | bool | str
+    description: str
+    bounds: tuple[float, float] | None = None  # closed envelope, for the descriptor
+
+    def descriptor(self) -> ParameterDescriptor:
+        d = ParameterDescriptor(name=self.name, description=self.description)
+        if self.bounds is not None and isinstance(self.default, bool):
+            raise ValueError(f"{self.name}: a bool parameter has no range")
+        if self.bounds is not None and isinstance(self.default, int):
+            d.integer_range = [IntegerRange(from_value=int(self.bounds[0]), to_value=int(self.bounds[1]), step=1)]
+        elif self.bounds is not None:
+            d.floating_point_range = [FloatingPointRange(from_value=float(self.bounds[0]),
+                                                         to_value=float(self.bounds[1]), step=0.0)]
+        return d
+
+
+class ValidatedParameters(Generic[T]):
+    """Declares `specs` on `node`; keeps the settings object `build(values)` and rebuilds it on change.
+
+    `build` raises (ValueError, the cores' SettingError) to refuse a value; the
+    refusal's text becomes the SetParametersResult reason. `on_change` is
+    called with the new settings object after an accepted change.
+    """
+
+    def __init__(self, node: Node, specs: Sequence[ParamSpec], build: Callable[[Mapping[str, Any]], T],
+                 on_change: Callable[[T], None]) -> None:
+        self._build = build
+        self._on_change = on_change
+        self._pending: T | None = None
+        for spec in specs:
+            node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        self.values: dict[str, Any] = {s.name: node.get_parameter(s.name).value for s in specs}
+        # At start a bad value (from the command line or a YAML file) is an error: the node does not come up.
+        self.settings: T = build(self.values)
+        node.add_on_set_parameters_callback(self._check)
+        node.add_post_set_parameters_callback(self._apply)
+
+    def _check(self, params: list[Parameter]) -> SetParametersResult:
+        # rclpy calls every callback for every change, declarations of other groups included.
+        self._pending = None
+        if not any(p.name in self.values for p in params):
+            return SetParametersResult(successful=True)
+        candidate = dict(self.values)
+        candidate.update({p.name: p.value for p in params if p.name in self.values})
+        try:
+            self._pending = self._build(candidate)
+        except ValueError as exc:
+            self._pending = None
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply(self, params: list[Parameter]) -> None:
+        if not any(p.name in self.values for p in params):
+            return
+        self.values.update({p.name: p.value for p in params if p.name in self.values})
+        if self._pending is not None:
+            self.settings, self._pending = self._pending, None
+            self._on_change(self.settings)

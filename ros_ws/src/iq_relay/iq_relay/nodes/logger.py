@@ -1,0 +1,127 @@
+"""comparison_logger node: every relay's trips judged against the simulator's ground truth.
+
+Subscribes `/grid_sim/fault_events` and `/relays/trips` (and `/relays/state` to
+learn which relays and elements run, so a relay that never trips still gets
+its row). At the end of each case it writes one row per relay element
+(iq_relay.comparison) to OUT_DIR/comparison.csv and .json and prints the
+table; trips on `/relays/test_trips` are counted apart and never judged as
+trips.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from grid_sim import topics
+from grid_sim.runtime import run_nodes
+from iq_msgs.msg import FaultEvent, RelayState, Trip
+from iq_relay.comparison import CaseInfo, ComparisonRow, format_table, judge, write_rows
+
+__all__ = ["ComparisonLogger", "main"]
+
+# Trips of a case can still be in flight on their own topic when the case-end event
+# arrives (DDS orders messages per topic, not across topics): wait this long.
+SETTLE_S = 0.5
+
+
+class ComparisonLogger(Node):
+    def __init__(self, node_name: str = "comparison_logger", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self.declare_parameter("out_dir", "out/latest", ParameterDescriptor(description="where comparison.csv/.json go"))
+        self.declare_parameter("relays", [""], ParameterDescriptor(
+            description="relay elements expected in every case, as relay_id/element/criterion "
+                        "(learnt from /relays/state too)"))
+        self.declare_parameter("exit_after_cases", 1, ParameterDescriptor(
+            description="end the node after this many cases (0: run until stopped)"))
+        self.out_dir = Path(self.get_parameter("out_dir").value)
+        self._exit_after = int(self.get_parameter("exit_after_cases").value)
+        self._elements: set[tuple[str, str, str]] = set()
+        for spec in self.get_parameter("relays").value:
+            if spec:
+                relay, element, criterion = (spec.split("/") + ["", ""])[:3]
+                self._elements.add((relay, element, criterion))
+        self.rows: list[ComparisonRow] = []
+        self._case: FaultEvent | None = None
+        self._inception: int | None = None
+        self._cleared: int | None = None  # first breaker pole opening of the case
+        self._first_trip: dict[tuple[str, str, str], int] = {}
+        self._closing_at: float | None = None
+        self._end: int | None = None
+        self.cases_done = 0
+        self.test_trips = 0
+        self.create_subscription(FaultEvent, topics.FAULT_EVENTS, self._on_event, topics.EVENTS_QOS)
+        self.create_subscription(Trip, topics.TRIPS, self._on_trip, topics.EVENTS_QOS)
+        self.create_subscription(Trip, topics.TEST_TRIPS, self._on_test_trip, topics.EVENTS_QOS)
+        self.create_subscription(RelayState, topics.RELAY_STATE, self._on_state, topics.STATE_QOS)
+        self.create_timer(0.05, self._close_if_settled)
+
+    def _on_event(self, msg: FaultEvent) -> None:
+        if msg.event == FaultEvent.EVENT_CASE_START and (self._case is None or msg.case_id != self._case.case_id):
+            self._close_case()
+            self._case, self._inception, self._cleared, self._first_trip = msg, None, None, {}
+        elif msg.event == FaultEvent.EVENT_FAULT_INCEPTION:
+            self._inception = int(msg.inception_sample)
+        elif msg.event == FaultEvent.EVENT_BREAKER_OPEN and self._cleared is None:
+            self._cleared = int(msg.sample)
+        elif msg.event == FaultEvent.EVENT_CASE_END and self._case is not None and self._closing_at is None:
+            self._end = int(msg.sample)
+            self._closing_at = time.monotonic()
+
+    def _on_trip(self, msg: Trip) -> None:
+        key = (msg.relay_id, msg.element, msg.criterion)
+        self._elements.add(key)
+        if msg.operate and key not in self._first_trip:
+            self._first_trip[key] = int(msg.sample)
+
+    def _on_test_trip(self, msg: Trip) -> None:
+        self.test_trips += 1
+        self.get_logger().info(f"test decision from {msg.relay_id} {msg.element} at sample {msg.sample} (not judged)")
+
+    def _on_state(self, msg: RelayState) -> None:
+        for element in msg.elements:
+            self._elements.add((msg.relay_id, element, msg.criterion))
+
+    def _close_if_settled(self) -> None:
+        if self._closing_at is not None and time.monotonic() - self._closing_at > SETTLE_S:
+            self._close_case()
+
+    def _close_case(self) -> None:
+        if self._case is None:
+            return
+        c = self._case
+        duration_s = None
+        if self._inception is not None:
+            end = self._cleared if self._cleared is not None else self._end
+            duration_s = None if end is None else (end - self._inception) / c.sample_rate_hz
+        case = CaseInfo(c.case_id, c.source_kind, c.fault_type, c.m_f, c.r_f_ohm, c.inception_deg,
+                        c.sample_rate_hz, self._inception, duration_s)
+        rows = [judge(case, relay, element, criterion, self._first_trip.get((relay, element, criterion)),
+                      zone1_reach=c.reach_m or 0.8)
+                for relay, element, criterion in sorted(self._elements)]
+        self.rows += rows
+        csv_path, json_path = write_rows(self.rows, self.out_dir)
+        print(format_table(rows), flush=True)
+        print(f"comparison: {csv_path} {json_path}", flush=True)
+        self._case, self._closing_at, self._end = None, None, None
+        self.cases_done += 1
+
+    def is_done(self) -> bool:
+        return self._exit_after > 0 and self.cases_done >= self._exit_after
+
+    def finish(self) -> None:
+        self._close_case()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_nodes(lambda: [ComparisonLogger()], argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
