@@ -1,12 +1,13 @@
 """Relay nodes: the TD21 and quadrilateral elements behind a sampled-value subscription.
 
-Wiring only. Each batch goes through `iq_relay.stream.batch_from_msg` (structure)
-and `iq_relay.guard.StreamGuard` (continuity, values, quality) before the
-element sees it; the element's trip events become `Trip` messages on
-`/relays/trips` (or `/relays/test_trips` when decided on test-flagged data);
-`RelayState` carries the per-loop quantities of every batch; `/diagnostics`
-says why an element is blocked. In "max" pacing the node reports its progress
-so that the simulator never outruns it.
+Wiring only, around `iq_relay.channel.RelayChannel` (settings, stream guard,
+element, sample counter: the same code replay and sweeps run). Each message
+goes through `iq_relay.stream.batch_from_msg` (structure) and the channel;
+trip decisions become `Trip` messages on `/relays/trips` (or
+`/relays/test_trips` when decided on test-flagged data); `RelayState` carries
+the per-loop quantities of every batch; `/diagnostics` says why an element is
+blocked. The node reports its progress (`StreamProgress`) so that the
+simulator in "max" pacing never outruns it.
 
     python -m iq_relay.nodes.relay td21 --ros-args -r __node:=td21_k11 -p relay_id:=td21_k11 -p k_restraint:=1.1
     python -m iq_relay.nodes.relay quad
@@ -26,17 +27,14 @@ from rclpy.node import Node
 
 from grid_sim import topics
 from grid_sim.runtime import run_nodes
-from grid_sim.system import DEFAULT_SYSTEM
 from grid_sim.timebase import sample_offset_ns, split_ns
 from iq_msgs.msg import RelayState, SampledValues, StreamProgress, Trip
-from iq_relay.core import LOOPS, QuadElement, QuadSettings, TD21Element, TD21Settings, TripEvent, ZoneSettings
-from iq_relay.guard import StreamGuard, Verdict
+from iq_relay.channel import ZONE_FIELDS, Decision, RelayChannel, build_settings, default_values
+from iq_relay.core import LOOPS
 from iq_relay.nodes._params import ParamSpec, ValidatedParameters
-from iq_relay.stream import SampleBatch, StreamError, batch_from_msg
+from iq_relay.stream import StreamError, batch_from_msg
 
 __all__ = ["RelayNode", "TD21RelayNode", "QuadRelayNode", "main", "KINDS"]
-
-NOMINAL_FS_HZ = 5000.0  # SPEC §1; the settings are rebuilt for the rate the stream actually has
 
 _LINE_SPECS = (
     ParamSpec("r1_ohm", 0.0, "line positive-sequence resistance, line total (Ω)", (1e-4, 1e4)),
@@ -61,7 +59,6 @@ _TD21_SPECS = _LINE_SPECS + (
     ParamSpec("guard_s", 0.0, "frozen cycles end this long before detection (s)", (0.0, 1.0)),
 )
 
-_ZONE_FIELDS = ("reach", "tilt_deg", "r_lg_ohm", "r_ll_ohm", "r_left_ohm", "delay_s", "dir_min_deg", "dir_max_deg")
 _ZONE_BOUNDS = {"reach": (0.0, 1.5), "tilt_deg": (-45.0, 45.0), "r_lg_ohm": (0.0, 1e4), "r_ll_ohm": (0.0, 1e4),
                 "r_left_ohm": (0.0, 1e4), "delay_s": (0.0, 10.0), "dir_min_deg": (-90.0, 180.0),
                 "dir_max_deg": (-90.0, 180.0)}
@@ -69,7 +66,7 @@ _QUAD_SPECS = _LINE_SPECS + (
     ParamSpec("i_min_a", 0.0, "loop current supervision, A RMS", (0.0, 1e5)),
     ParamSpec("mimic", False, "mimic (DC-offset) filter on the currents"),
 ) + tuple(ParamSpec(f"{zone}.{name}", 0.0, f"{zone}: {name}", _ZONE_BOUNDS[name])
-          for zone in ("zone1", "zone2") for name in _ZONE_FIELDS)
+          for zone in ("zone1", "zone2") for name in ZONE_FIELDS)
 
 _COMMON_SPECS = (
     ParamSpec("relay_id", "", "this relay instance's id in trips and comparisons (default: the node name)"),
@@ -83,31 +80,27 @@ def _with_defaults(specs: Sequence[ParamSpec], defaults: Mapping[str, Any]) -> l
 
 
 class RelayNode(Node):
-    """Common wiring of a relay element; subclasses say which element and which settings."""
+    """A relay element on the bus-1 stream; subclasses say which kind."""
 
     kind = ""
     specs: Sequence[ParamSpec] = ()
-    elements: Sequence[str] = ()
-    criterion = ""
 
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self._fs = NOMINAL_FS_HZ
-        # The core's own defaults (from the SPEC line), so no default is written twice.
-        defaults = self.settings_defaults()
-        self._common = ValidatedParameters(self, _with_defaults(_COMMON_SPECS, {
+        common = ValidatedParameters(self, _with_defaults(_COMMON_SPECS, {
             "relay_id": node_name, "stall_timeout_s": 0.1, "report_progress": True}), dict, self._on_common)
-        self._params = ValidatedParameters(self, _with_defaults(self.specs, defaults), self._build,
-                                           self._on_settings)
-        self.relay_id: str = self._common.values["relay_id"] or node_name
-        self._element = self.make_element(self._params.settings)
-        self._guard = self._make_guard()
-        self._origin: int | None = None  # stream sample of the element's sample 0
+        self._common = common.values
+        self.relay_id: str = common.values["relay_id"] or node_name
+        # The parameters' defaults are the cores' own (channel.default_values): written once.
+        self._settings = ValidatedParameters(self, _with_defaults(self.specs, default_values(self.kind)),
+                                             self._check_settings, self._on_settings)
+        self.channel = RelayChannel(self.kind, self._settings.values,
+                                    stall_timeout_s=float(self._common["stall_timeout_s"]))
         self._epoch_ns: int | None = None
+        self._fs = self.channel.settings.fs_hz
         self._sv_id = ""
         self._next_sample = 0
-        self._diag_reason: str | None = None
-        self._blocked = True
+        self._blocked, self._reason = True, "no data yet"
         self.trips_published = 0
         self._trip_pub = self.create_publisher(Trip, topics.TRIPS, topics.EVENTS_QOS)
         self._test_trip_pub = self.create_publisher(Trip, topics.TEST_TRIPS, topics.EVENTS_QOS)
@@ -117,49 +110,25 @@ class RelayNode(Node):
         self.create_subscription(SampledValues, topics.SAMPLED_VALUES, self._on_batch, topics.SAMPLED_VALUES_QOS)
         self.create_timer(0.02, self._check_stall)
         self.create_timer(1.0, self._publish_diagnostics)
-        if self._common.values["report_progress"]:
+        if self._common["report_progress"]:
             # "ready": announced before any data, so the simulator can wait for every relay.
             self._publish_progress()
 
-    # --- what a subclass provides ------------------------------------------------------------
-    def settings_defaults(self) -> dict[str, Any]:
-        raise NotImplementedError
-
-    def build_settings(self, values: Mapping[str, Any], fs_hz: float) -> Any:
-        raise NotImplementedError
-
-    def make_element(self, settings: Any) -> Any:
-        raise NotImplementedError
-
-    def arm_samples(self, settings: Any) -> int:
-        """Good samples the element needs after a restart before it can decide."""
-        return int(settings.arm_samples)
-
-    def decisions(self, out: Any) -> Sequence[TripEvent]:
-        return out.events
-
-    def fill_state(self, msg: RelayState, out: Any) -> None:
-        raise NotImplementedError
-
     # --- settings -----------------------------------------------------------------------------
-    def _build(self, values: Mapping[str, Any]) -> Any:
-        return self.build_settings(values, self._fs)
+    def _check_settings(self, values: Mapping[str, Any]) -> Mapping[str, Any]:
+        fs = getattr(self, "_fs", None) or 5000.0
+        build_settings(self.kind, values, fs)  # raises SettingError with the reason
+        return values
 
-    def _make_guard(self) -> StreamGuard:
-        return StreamGuard(rearm_samples=self.arm_samples(self._params.settings),
-                           stall_timeout_s=float(self._common.values["stall_timeout_s"]))
-
-    def _on_settings(self, settings: Any) -> None:
+    def _on_settings(self, values: Mapping[str, Any]) -> None:
         # New settings: a new element, which re-arms on the data that follows.
-        self._element = self.make_element(settings)
-        self._guard = self._make_guard()
-        self._origin = None
+        self.channel.reconfigure(values)
         self.get_logger().info("settings changed; element restarted")
 
-    def _on_common(self, _values: Any) -> None:
-        self.relay_id = self._common.values["relay_id"] or self.get_name()
-        self._guard = self._make_guard()
-        self._origin = None
+    def _on_common(self, values: Mapping[str, Any]) -> None:
+        self.relay_id = values["relay_id"] or self.get_name()
+        self.channel.stall_timeout_s = float(values["stall_timeout_s"])
+        self.channel.reconfigure({})
 
     # --- the stream -----------------------------------------------------------------------------
     def _on_batch(self, msg: SampledValues) -> None:
@@ -167,70 +136,44 @@ class RelayNode(Node):
         try:
             batch = batch_from_msg(msg)
         except StreamError as exc:
-            self._guard.reject(str(exc))
-            self._restart_element()
+            self.channel.reject(str(exc))
             self._set_blocked(True, str(exc))
             return
-        if batch.sample_rate_hz != self._fs and not self._adopt_rate(batch):
-            return
         self._epoch_ns = batch.stamp_ns - sample_offset_ns(batch.first_sample, batch.sample_rate_hz)
-        self._sv_id = batch.sv_id
-        decision = self._guard.judge(batch, arrival_s)
-        if decision.verdict is not Verdict.PROCESS:
-            self._restart_element()
-        self._set_blocked(decision.blocked, decision.reason)
-        if decision.verdict is not Verdict.RESET_AND_DROP:
-            self._process(batch, decision.test, decision.blocked)
+        self._fs, self._sv_id = batch.sample_rate_hz, batch.sv_id
+        result = self.channel.feed(batch, arrival_s)
+        self._set_blocked(result.guard.blocked, result.guard.reason)
+        for d in result.suppressed:
+            self.get_logger().error(f"{d.event.element} decision at sample {d.sample} suppressed: element blocked")
+        for d in result.decisions:
+            self._publish_trip(d)
+        if result.element_output is not None:
+            self._publish_state(result.element_output, batch.end_sample - 1, result.guard.blocked)
         self._next_sample = max(self._next_sample, batch.end_sample)
-        if self._common.values["report_progress"]:
+        if self._common["report_progress"]:
             self._publish_progress()
 
-    def _adopt_rate(self, batch: SampleBatch) -> bool:
-        """The element is set for the stream's rate; a rate it cannot use blocks it."""
-        try:
-            settings = self.build_settings(self._params.values, batch.sample_rate_hz)
-        except ValueError as exc:
-            self._restart_element()
-            self._set_blocked(True, f"sampling rate {batch.sample_rate_hz} Hz not usable: {exc}")
-            return False
-        self._fs = batch.sample_rate_hz
-        self._params.settings = settings
-        self._element = self.make_element(settings)
-        self._guard = self._make_guard()
-        self._origin = None
-        return True
-
-    def _restart_element(self) -> None:
-        self._element.reset()
-        self._origin = None
-
-    def _process(self, batch: SampleBatch, test: bool, blocked: bool) -> None:
-        if self._origin is None:
-            self._origin = batch.first_sample
-        out = self._element.process(batch.v, batch.i)
-        for event in self.decisions(out):
-            sample = self._origin + event.sample
-            if blocked:
-                # The element re-arms on its own memory; the guard's block is a second lock.
-                self.get_logger().error(f"{event.element} decision at sample {sample} suppressed: element blocked")
-                continue
-            self._publish_trip(event, sample, test)
-        state = RelayState(relay_id=self.relay_id, element_kind=self.kind, sample=batch.end_sample - 1,
-                           elements=list(self.elements), criterion=self.criterion, loops=list(LOOPS),
-                           blocked=blocked, blocked_reason=self._guard.blocked_reason if blocked else "")
-        self._stamp(state.header, batch.end_sample - 1)
-        self.fill_state(state, out)
-        self._state_pub.publish(state)
-
-    def _publish_trip(self, event: TripEvent, sample: int, test: bool) -> None:
-        msg = Trip(relay_id=self.relay_id, element=event.element, criterion=event.criterion or "",
-                   loops=list(event.loops), sample=sample, operate=event.operate, test=test)
-        self._stamp(msg.header, sample)
-        (self._test_trip_pub if test else self._trip_pub).publish(msg)
+    def _publish_trip(self, d: Decision) -> None:
+        e = d.event
+        msg = Trip(relay_id=self.relay_id, element=e.element, criterion=e.criterion or "", loops=list(e.loops),
+                   sample=d.sample, operate=e.operate, test=d.test)
+        self._stamp(msg.header, d.sample)
+        (self._test_trip_pub if d.test else self._trip_pub).publish(msg)
         self.trips_published += 1
-        verb = "trip" if event.operate else "reset"
-        self.get_logger().info(f"{event.element} {verb} {','.join(event.loops)} at sample {sample}"
-                               + (" (test)" if test else ""))
+        verb = "trip" if e.operate else "reset"
+        self.get_logger().info(f"{e.element} {verb} {','.join(e.loops)} at sample {d.sample}"
+                               + (" (test)" if d.test else ""))
+
+    def _publish_state(self, out: Any, sample: int, blocked: bool) -> None:
+        msg = RelayState(relay_id=self.relay_id, element_kind=self.kind, sample=sample,
+                         elements=list(self.channel.elements), criterion=self.channel.criterion, loops=list(LOOPS),
+                         blocked=blocked, blocked_reason=self._reason if blocked else "")
+        self._stamp(msg.header, sample)
+        self.fill_state(msg, out)
+        self._state_pub.publish(msg)
+
+    def fill_state(self, msg: RelayState, out: Any) -> None:
+        raise NotImplementedError
 
     def _stamp(self, header: Any, sample: int) -> None:
         header.frame_id = "bus1"
@@ -244,14 +187,13 @@ class RelayNode(Node):
 
     # --- supervision ------------------------------------------------------------------------------
     def _check_stall(self) -> None:
-        reason = self._guard.check_stall(time.monotonic())
+        reason = self.channel.check_stall(time.monotonic())
         if reason is not None:
-            self._restart_element()
             self._set_blocked(True, reason)
 
     def _set_blocked(self, blocked: bool, reason: str) -> None:
-        changed = blocked != self._blocked or (blocked and reason != self._diag_reason)
-        self._blocked, self._diag_reason = blocked, reason if blocked else ""
+        changed = blocked != self._blocked or (blocked and reason != self._reason)
+        self._blocked, self._reason = blocked, reason if blocked else ""
         if changed:
             if blocked:
                 self.get_logger().warning(f"element blocked: {reason}")
@@ -260,15 +202,15 @@ class RelayNode(Node):
             self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
-        level = DiagnosticStatus.OK
-        message = "armed"
+        level, message = DiagnosticStatus.OK, "armed"
         if self._blocked:
-            filling = self._diag_reason in ("filling the element's memory", "no data yet", "")
-            level = DiagnosticStatus.OK if filling else DiagnosticStatus.ERROR
-            message = f"blocked: {self._diag_reason or 'no data yet'}"
+            arming = self._reason in ("filling the element's memory", "no data yet", "")
+            level = DiagnosticStatus.OK if arming else DiagnosticStatus.ERROR
+            message = f"blocked: {self._reason or 'no data yet'}"
         status = DiagnosticStatus(level=level, name=f"{self.get_name()}: {self.kind} element", message=message,
                                   hardware_id=self._sv_id,
                                   values=[KeyValue(key="relay_id", value=self.relay_id),
+                                          KeyValue(key="blocked", value=str(self._blocked).lower()),
                                           KeyValue(key="next_sample", value=str(self._next_sample)),
                                           KeyValue(key="sample_rate_hz", value=str(self._fs))])
         array = DiagnosticArray(status=[status])
@@ -279,30 +221,9 @@ class RelayNode(Node):
 class TD21RelayNode(RelayNode):
     kind = "td21"
     specs = _TD21_SPECS
-    elements = ("td21.zone1",)
-
-    @property
-    def criterion(self) -> str:
-        return str(self._params.settings.criterion)
 
     def __init__(self, node_name: str = "td21_relay", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-
-    def settings_defaults(self) -> dict[str, Any]:
-        s = TD21Settings.from_line(DEFAULT_SYSTEM.line, fs_hz=NOMINAL_FS_HZ, f_hz=DEFAULT_SYSTEM.f_hz)
-        return {spec.name: getattr(s, spec.name) for spec in _TD21_SPECS}
-
-    def build_settings(self, values: Mapping[str, Any], fs_hz: float) -> TD21Settings:
-        return TD21Settings(fs_hz=fs_hz, **{s.name: values[s.name] for s in _TD21_SPECS})
-
-    def make_element(self, settings: TD21Settings) -> TD21Element:
-        return TD21Element(settings)
-
-    def arm_samples(self, settings: TD21Settings) -> int:
-        return settings.frontend.arm_samples
-
-    def decisions(self, out: Any) -> Sequence[TripEvent]:
-        return out.trips(self._params.settings.criterion)
 
     def fill_state(self, msg: RelayState, out: Any) -> None:
         msg.psi_op = out.psi_op[-1].tolist()
@@ -314,26 +235,9 @@ class TD21RelayNode(RelayNode):
 class QuadRelayNode(RelayNode):
     kind = "quad"
     specs = _QUAD_SPECS
-    elements = ("quad.zone1", "quad.zone2")
 
     def __init__(self, node_name: str = "quad_relay", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-
-    def settings_defaults(self) -> dict[str, Any]:
-        s = QuadSettings.from_line(DEFAULT_SYSTEM.line, fs_hz=NOMINAL_FS_HZ, f_hz=DEFAULT_SYSTEM.f_hz)
-        values = {spec.name: getattr(s, spec.name) for spec in _QUAD_SPECS if "." not in spec.name}
-        for zone in ("zone1", "zone2"):
-            values.update({f"{zone}.{name}": float(getattr(getattr(s, zone), name)) for name in _ZONE_FIELDS})
-        return values
-
-    def build_settings(self, values: Mapping[str, Any], fs_hz: float) -> QuadSettings:
-        zones = {zone: ZoneSettings(**{name: values[f"{zone}.{name}"] for name in _ZONE_FIELDS})
-                 for zone in ("zone1", "zone2")}
-        flat = {s.name: values[s.name] for s in _QUAD_SPECS if "." not in s.name}
-        return QuadSettings(fs_hz=fs_hz, **flat, **zones)
-
-    def make_element(self, settings: QuadSettings) -> QuadElement:
-        return QuadElement(settings)
 
     def fill_state(self, msg: RelayState, out: Any) -> None:
         z = out.apparent_impedance[-1]
@@ -347,7 +251,7 @@ KINDS: dict[str, type[RelayNode]] = {"td21": TD21RelayNode, "quad": QuadRelayNod
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] not in KINDS:
-        print(f"usage: relay {{{'|'.join(KINDS)}}} [--ros-args ...]", file=sys.stderr)
+        print(f"usage: python -m iq_relay.nodes.relay {{{'|'.join(KINDS)}}} [--ros-args ...]", file=sys.stderr)
         return 2
     kind = args.pop(0)
     return run_nodes(lambda: [KINDS[kind]()], args)
