@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ._frontend import LOOPS
 
-__all__ = ["TripEvent", "edge_events"]
+__all__ = ["TripEvent", "edge_events", "has_edges"]
 
 
 @dataclass(frozen=True)
@@ -39,3 +40,17 @@ def edge_events(element: str, operated: np.ndarray, previous: np.ndarray, sample
                                         tuple(LOOPS[j] for j in np.flatnonzero(mask)), operate,
                                         criterion, since))
     return events
+
+
+@numba.njit(cache=True)
+def has_edges(operated, before):
+    """Any change of the (signals, n, 6) operate arrays from `before` (signals, 6) or between samples."""
+    n_signals, n_rows, n_loops = operated.shape
+    for s in range(n_signals):
+        for j in range(n_loops):
+            last = before[s, j]
+            for k in range(n_rows):
+                if operated[s, k, j] != last:
+                    return True
+                last = operated[s, k, j]
+    return False

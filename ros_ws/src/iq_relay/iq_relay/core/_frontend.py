@@ -10,11 +10,11 @@ Channel layout of the 6-channel stages: va, vb, vc, ia, ib, ic (primary V, A).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba
 import numpy as np
-from scipy.signal import sosfilt
 
 from ._errors import InputError
 from ._settings import FrontEndSettings
@@ -22,7 +22,9 @@ from ._settings import FrontEndSettings
 __all__ = [
     "LOOPS",
     "loop_quantities",
-    "check_batch",
+    "check_shapes",
+    "channels",
+    "NON_FINITE",
     "lowpass_initial_state",
     "lowpass_step",
     "IncrementalState",
@@ -53,27 +55,69 @@ def loop_quantities(x: np.ndarray) -> np.ndarray:
     return np.concatenate((x, x - np.roll(x, -1, axis=1)), axis=1)
 
 
-def check_batch(v: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Float64 (n, 3) voltage and current batches, finite; else `InputError`."""
+def check_shapes(v: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Float64 (n, 3) voltage and current batches of the same length; else `InputError`.
+
+    The compiled kernels check for NaN and Inf (see `channels`), and the
+    element raises `NON_FINITE` when they find any.
+    """
     v = np.asarray(v, dtype=np.float64)
     i = np.asarray(i, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3 or v.shape != i.shape or v.shape[0] < 1:
         raise InputError(f"v and i must both have shape (n >= 1, 3); got {v.shape} and {i.shape}")
-    if not (np.isfinite(v).all() and np.isfinite(i).all()):
-        raise InputError("v or i contains NaN or Inf; reset() the element and feed valid data")
     return v, i
+
+
+NON_FINITE = "v or i contains NaN or Inf; reset() the element and feed valid data"
+
+
+@numba.njit(cache=True)
+def channels(v, i):
+    """The (n, 6) array [v abc, i abc] and whether every value is finite."""
+    n_rows = v.shape[0]
+    x = np.empty((n_rows, 6))
+    finite = True
+    for k in range(n_rows):
+        for c in range(3):
+            x[k, c] = v[k, c]
+            x[k, 3 + c] = i[k, c]
+            if not (math.isfinite(v[k, c]) and math.isfinite(i[k, c])):
+                finite = False
+    return x, finite
 
 
 # --- low-pass filter (SPEC §2) --------------------------------------------------------------
 
 def lowpass_initial_state(sos: np.ndarray, n_channels: int) -> np.ndarray:
-    """Filter at rest; the elements do not trip until it has settled (FILTER_SETTLE_S)."""
+    """Filter at rest, zi (sections, 2, channels); the elements do not trip before FILTER_SETTLE_S."""
     return np.zeros((sos.shape[0], 2, n_channels))
 
 
 def lowpass_step(sos: np.ndarray, zi: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Filter a batch (n, channels) along time; returns (y, next zi)."""
-    return sosfilt(sos, x, axis=0, zi=zi)
+    """Filter a batch (n, channels) along time, as sosfilt(sos, x, axis=0, zi=zi); returns (y, next zi)."""
+    zi = zi.copy()
+    return _lowpass_kernel(sos, zi, np.ascontiguousarray(x, dtype=np.float64)), zi
+
+
+@numba.njit(cache=True)
+def _lowpass_kernel(sos, zi, x):
+    """Cascaded biquads, transposed direct form II (sosfilt's recursion), zi updated in place.
+
+    Written out rather than calling sosfilt: its per-call overhead is tens of
+    µs, too much for the 5-sample batches of the live stream.
+    """
+    n_rows, n_ch = x.shape
+    y = np.empty_like(x)
+    for k in range(n_rows):
+        for c in range(n_ch):
+            value = x[k, c]
+            for s in range(sos.shape[0]):
+                out = sos[s, 0] * value + zi[s, 0, c]
+                zi[s, 0, c] = sos[s, 1] * value - sos[s, 4] * out + zi[s, 1, c]
+                zi[s, 1, c] = sos[s, 2] * value - sos[s, 5] * out
+                value = out
+            y[k, c] = value
+    return y
 
 
 # --- incremental quantities with the p-cycle memory (SPEC §2, §3) ---------------------------
@@ -109,9 +153,8 @@ def incremental_step(settings: FrontEndSettings, state: IncrementalState,
                      x: np.ndarray) -> tuple[IncrementalOutput, IncrementalState]:
     """Δx = x(t) − x(t − pT) for a (n, 6) batch of filtered v and i, with detector and freeze."""
     history, frozen, counters = state.history.copy(), state.frozen.copy(), state.counters.copy()
-    thresholds = np.array([settings.dv_pickup_v] * 3 + [settings.di_pickup_a] * 3)
     delta, reference, mode = _incremental_kernel(
-        np.ascontiguousarray(x), history, frozen, counters, thresholds, settings.memory_samples,
+        np.ascontiguousarray(x), history, frozen, counters, settings.detector_thresholds, settings.memory_samples,
         settings.guard_samples, settings.hold_samples, settings.arm_samples, settings.freeze_memory)
     return (IncrementalOutput(delta, reference, mode, int(counters[2])),
             IncrementalState(history, frozen, counters))
@@ -190,6 +233,21 @@ def central_difference_initial_state(n_channels: int) -> CentralDifferenceState:
 def central_difference_step(state: CentralDifferenceState, x: np.ndarray,
                             fs_hz: float) -> tuple[np.ndarray, np.ndarray, CentralDifferenceState]:
     """(x[k−1], (x[k] − x[k−2]) / (2 Ts)) for each input sample k: one sample of delay."""
-    extended = np.concatenate((state.previous, x))
-    dxdt = (extended[2:] - extended[:-2]) * (0.5 * fs_hz)
-    return extended[1:-1], dxdt, CentralDifferenceState(extended[-2:].copy())
+    previous = state.previous.copy()
+    mid, dxdt = _central_difference_kernel(previous, np.ascontiguousarray(x, dtype=np.float64), fs_hz)
+    return mid, dxdt, CentralDifferenceState(previous)
+
+
+@numba.njit(cache=True)
+def _central_difference_kernel(previous, x, fs_hz):
+    n_rows, n_ch = x.shape
+    mid = np.empty_like(x)
+    dxdt = np.empty_like(x)
+    half_fs = 0.5 * fs_hz
+    for k in range(n_rows):
+        for c in range(n_ch):
+            mid[k, c] = previous[1, c]
+            dxdt[k, c] = (x[k, c] - previous[0, c]) * half_fs
+            previous[0, c] = previous[1, c]
+            previous[1, c] = x[k, c]
+    return mid, dxdt

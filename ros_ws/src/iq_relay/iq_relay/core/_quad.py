@@ -14,8 +14,10 @@ from functools import lru_cache
 import numba
 import numpy as np
 
-from ._events import TripEvent, edge_events
-from ._frontend import check_batch, loop_quantities, lowpass_initial_state, lowpass_step
+from ._errors import InputError
+from ._element import StreamingElement
+from ._events import TripEvent, edge_events, has_edges
+from ._frontend import NON_FINITE, _lowpass_kernel, channels, check_shapes, lowpass_initial_state
 from ._settings import QuadSettings, ZoneSettings
 
 __all__ = [
@@ -29,7 +31,6 @@ __all__ = [
 ]
 
 ZONES = ("zone1", "zone2")
-_IS_GROUND_LOOP = np.array([True, True, True, False, False, False])
 
 
 # --- characteristic -------------------------------------------------------------------------
@@ -40,26 +41,43 @@ def zone_contains(zone: ZoneSettings, z1_ohm: complex, z_ohm: np.ndarray,
     z = np.asarray(z_ohm, dtype=np.complex128)
     ground, z = np.broadcast_arrays(np.asarray(ground_loop, dtype=np.bool_), z)
     inside = _zone_kernel(np.ascontiguousarray(z).ravel(), np.ascontiguousarray(ground).ravel(),
-                          zone.reach * z1_ohm, np.exp(1j * math.radians(zone.tilt_deg)),
-                          np.exp(-1j * np.angle(z1_ohm)), zone.r_lg_ohm, zone.r_ll_ohm, zone.r_left_ohm,
-                          math.radians(zone.dir_min_deg), math.radians(zone.dir_max_deg))
+                          _zone_parameters(zone, z1_ohm))
     return inside.reshape(z.shape)
 
 
+def _zone_parameters(zone: ZoneSettings, z1_ohm: complex) -> np.ndarray:
+    """The zone as numbers for the compiled test: reach point, rotations by tilt, line and directional angles."""
+    reach = zone.reach * z1_ohm
+    tilt = np.exp(1j * math.radians(zone.tilt_deg))
+    line = np.exp(-1j * np.angle(z1_ohm))
+    lo, hi = np.exp(-1j * math.radians(zone.dir_min_deg)), np.exp(-1j * math.radians(zone.dir_max_deg))
+    wedge = float(zone.dir_max_deg - zone.dir_min_deg < 180.0)
+    return np.array([reach.real, reach.imag, tilt.real, tilt.imag, line.real, line.imag, zone.r_lg_ohm,
+                     zone.r_ll_ohm, zone.r_left_ohm, math.radians(zone.dir_min_deg),
+                     math.radians(zone.dir_max_deg), lo.real, lo.imag, hi.real, hi.imag, wedge])
+
+
 @numba.njit(cache=True)
-def _zone_kernel(z, ground, z_reach, tilt, line_rotation, r_lg, r_ll, r_left, dir_min, dir_max):
+def _inside(z, ground, p):
+    if not (math.isfinite(z.real) and math.isfinite(z.imag)):
+        return False
+    if ((z - complex(p[0], p[1])) * complex(p[2], p[3])).imag > 0.0:  # above the tilted reactance line
+        return False
+    line = complex(p[4], p[5])
+    r_right = p[6] if ground else p[7]
+    if ((z - r_right) * line).imag < 0.0 or ((z + p[8]) * line).imag > 0.0:  # outside the blinders
+        return False
+    if p[15] > 0.0:
+        # Directional boundary spanning less than 180°: two half-planes, no arctangent needed.
+        return (z * complex(p[11], p[12])).imag >= 0.0 and (z * complex(p[13], p[14])).imag <= 0.0
+    return p[9] <= math.atan2(z.imag, z.real) <= p[10]
+
+
+@numba.njit(cache=True)
+def _zone_kernel(z, ground, p):
     inside = np.empty(z.shape[0], np.bool_)
     for k in range(z.shape[0]):
-        zk = z[k]
-        r_right = r_lg if ground[k] else r_ll
-        if not (math.isfinite(zk.real) and math.isfinite(zk.imag)):
-            inside[k] = False
-            continue
-        angle = math.atan2(zk.imag, zk.real)
-        inside[k] = (((zk - z_reach) * tilt).imag <= 0.0  # reactance line through m·Z1, tilted
-                     and ((zk - r_right) * line_rotation).imag >= 0.0  # right blinder
-                     and ((zk + r_left) * line_rotation).imag <= 0.0  # left blinder
-                     and dir_min <= angle <= dir_max)  # forward directional boundary
+        inside[k] = _inside(z[k], ground[k], p)
     return inside
 
 
@@ -159,53 +177,83 @@ def quad_initial_state(settings: QuadSettings) -> QuadState:
 def quad_step(settings: QuadSettings, state: QuadState, v: np.ndarray,
               i: np.ndarray) -> tuple[QuadOutput, QuadState]:
     """Process a batch: v, i float64 (n, 3) phases a, b, c, primary V and A."""
-    v, i = check_batch(v, i)
+    v, i = check_shapes(v, i)
     sample_start = int(state.counter[0])
-    x, lowpass = lowpass_step(settings.sos, state.lowpass, np.concatenate((v, i), axis=1))
-    previous_current = state.previous_current
-    if settings.mimic:
-        a, response = _mimic(settings)
-        currents = np.concatenate((previous_current[None, :], x[:, 3:]))
-        previous_current = x[-1, 3:].copy()
-        x[:, 3:] = (1.0 + a) * currents[1:] - a * currents[:-1]
+    zones, delays, mimic_a, mimic_response = _constants(settings)
     n = settings.samples_per_cycle
-    ring, sums, counter = state.dft_ring.copy(), state.dft_sums.copy(), state.counter.copy()
-    phasors = _dft_kernel(x, ring, sums, counter, _twiddle(n), math.sqrt(2.0) / n)
-    v_ph, i_ph = phasors[:, :3], phasors[:, 3:]
-    if settings.mimic:
-        i_ph = i_ph / response
-    i_loop = loop_quantities(i_ph)
-    i_loop[:, :3] += settings.k0 * (i_ph[:, 0] + i_ph[:, 1] + i_ph[:, 2])[:, None]  # k0·3I0
-    supervised = np.abs(i_loop) >= settings.i_min_a
-    z = np.where(supervised, loop_quantities(v_ph) / np.where(supervised, i_loop, 1.0), np.nan + 0j)
-    armed = (sample_start + np.arange(len(z)) >= settings.arm_samples)[:, None]
-    runs = state.runs.copy()
-    pickup, operated, events = {}, {}, []
-    for zi, name in enumerate(ZONES):
-        zone = getattr(settings, name)
-        pickup[name] = zone_contains(zone, settings.z1_ohm, z, _IS_GROUND_LOOP) & armed
-        # A zero delay still needs the loop inside at that sample.
-        delay = max(1, int(round(zone.delay_s * settings.fs_hz)))
-        operated[name] = _timer_kernel(pickup[name], runs[zi], delay)
-        events += edge_events(f"quad.{name}", operated[name], state.operated[zi], sample_start,
-                              settings.fs_hz)
-    events.sort(key=lambda e: e.sample)
-    last = np.stack([operated[name][-1] for name in ZONES])
-    out = QuadOutput(sample_start, v_ph, i_ph, z, pickup, operated, tuple(events))
-    return out, QuadState(lowpass, previous_current, ring, sums, counter, runs, last)
+    # The kernel advances copies; the given state stays as it was.
+    new = QuadState(state.lowpass.copy(), state.previous_current.copy(), state.dft_ring.copy(),
+                    state.dft_sums.copy(), state.counter.copy(), state.runs.copy(), state.operated.copy())
+    v_ph, i_ph, z, pickup, operated, finite, changed = _quad_kernel(
+        v, i, settings.sos, new.lowpass, new.previous_current, new.dft_ring, new.dft_sums, new.counter,
+        _twiddle(n), math.sqrt(2.0) / n, settings.mimic, mimic_a, mimic_response, settings.k0, settings.i_min_a,
+        settings.arm_samples, zones, delays, new.runs, new.operated)
+    if not finite:
+        raise InputError(NON_FINITE)
+    events: list[TripEvent] = []
+    if changed:
+        for zi, name in enumerate(ZONES):
+            events += edge_events(f"quad.{name}", operated[zi], state.operated[zi], sample_start, settings.fs_hz)
+        events.sort(key=lambda e: e.sample)
+    out = QuadOutput(sample_start, v_ph, i_ph, z, {name: pickup[zi] for zi, name in enumerate(ZONES)},
+                     {name: operated[zi] for zi, name in enumerate(ZONES)}, tuple(events))
+    return out, new
 
 
-class QuadElement:
-    """Stateful convenience wrapper: `process(v, i)` batch after batch, `reset()` after bad data."""
+@lru_cache(maxsize=16)
+def _constants(settings: QuadSettings) -> tuple[np.ndarray, np.ndarray, float, complex]:
+    """Per-settings numbers of the compiled kernel: zone parameters, delays (samples), mimic a and response."""
+    zones = np.stack([_zone_parameters(getattr(settings, name), settings.z1_ohm) for name in ZONES])
+    # A zero delay still needs the loop inside at that sample.
+    delays = np.array([max(1, int(round(getattr(settings, name).delay_s * settings.fs_hz))) for name in ZONES])
+    return (zones, delays) + _mimic(settings)
 
-    def __init__(self, settings: QuadSettings) -> None:
-        self.settings = settings
-        self.state = quad_initial_state(settings)
 
-    def process(self, v: np.ndarray, i: np.ndarray) -> QuadOutput:
-        out, self.state = quad_step(self.settings, self.state, v, i)
-        return out
+@numba.njit(cache=True)
+def _quad_kernel(v, i, sos, zi, previous_current, ring, sums, counter, twiddle, scale, mimic, mimic_a,
+                 mimic_response, k0, i_min, arm, zones, delays, runs, last_operated):
+    """Low-pass, mimic, DFT, loop impedances, zones and timers in one compiled call, state in place."""
+    x, finite = channels(v, i)
+    n_rows = x.shape[0]
+    if not finite:
+        empty = np.empty((0, 3), np.complex128)
+        flags = np.empty((2, 0, 6), np.bool_)
+        return empty, empty, np.empty((0, 6), np.complex128), flags, flags, False, False
+    start = counter[0]
+    y = _lowpass_kernel(sos, zi, x)
+    if mimic:
+        for k in range(n_rows):
+            for c in range(3):
+                current = y[k, 3 + c]
+                y[k, 3 + c] = (1.0 + mimic_a) * current - mimic_a * previous_current[c]
+                previous_current[c] = current
+    phasors = _dft_kernel(y, ring, sums, counter, twiddle, scale)
+    v_ph = phasors[:, :3].copy()
+    i_ph = phasors[:, 3:].copy()
+    if mimic:
+        i_ph /= mimic_response
+    z = np.empty((n_rows, 6), np.complex128)
+    pickup = np.zeros((2, n_rows, 6), np.bool_)
+    for k in range(n_rows):
+        residual = k0 * (i_ph[k, 0] + i_ph[k, 1] + i_ph[k, 2])  # k0·3I0
+        for x_ in range(3):
+            y_ = (x_ + 1) % 3
+            for loop, volts, amps in ((x_, v_ph[k, x_], i_ph[k, x_] + residual),
+                                      (3 + x_, v_ph[k, x_] - v_ph[k, y_], i_ph[k, x_] - i_ph[k, y_])):
+                z[k, loop] = volts / amps if abs(amps) >= i_min else complex(np.nan, np.nan)
+                if start + k >= arm:
+                    for zone in range(2):
+                        pickup[zone, k, loop] = _inside(z[k, loop], loop < 3, zones[zone])
+    before = last_operated.copy()
+    operated = np.empty((2, n_rows, 6), np.bool_)
+    for zone in range(2):
+        operated[zone] = _timer_kernel(pickup[zone], runs[zone], delays[zone])
+        last_operated[zone] = operated[zone, n_rows - 1]
+    return v_ph, i_ph, z, pickup, operated, True, has_edges(operated, before)
 
-    def reset(self) -> None:
-        """Forget all history; the element re-arms after one DFT window of settled data."""
-        self.state = quad_initial_state(self.settings)
+
+class QuadElement(StreamingElement):
+    """Quadrilateral element (SPEC §4); output `QuadOutput`."""
+
+    _step = staticmethod(quad_step)
+    _initial_state = staticmethod(quad_initial_state)

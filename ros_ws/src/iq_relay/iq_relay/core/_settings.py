@@ -36,6 +36,15 @@ CRITERIA = ("time", "threshold")
 FILTER_SETTLE_S = 0.010
 
 
+def _settle_samples(fs_hz: float) -> int:
+    return int(math.ceil(FILTER_SETTLE_S * fs_hz))
+
+
+def _lowpass_sos(fs_hz: float, cutoff_hz: float) -> np.ndarray:
+    # SPEC §2: 3rd-order Butterworth low-pass (the same anti-aliasing filter for both elements).
+    return butter(3, cutoff_hz, btype="low", fs=fs_hz, output="sos")
+
+
 def _require(ok: bool, owner: str, name: str, value: Any, allowed: str) -> None:
     if not ok:
         raise SettingError(f"{owner}.{name} = {value!r} is out of range; allowed: {allowed}")
@@ -103,27 +112,31 @@ class FrontEndSettings:
     def samples_per_cycle(self) -> int:
         return _samples_per_cycle(type(self).__name__, self.fs_hz, self.f_hz)
 
-    @property
+    @cached_property
     def memory_samples(self) -> int:
         return self.p_cycles * self.samples_per_cycle
 
-    @property
+    @cached_property
     def guard_samples(self) -> int:
         return int(round(self.guard_s * self.fs_hz))
 
-    @property
+    @cached_property
     def hold_samples(self) -> int:
         return int(round(self.hold_time_s * self.fs_hz))
 
-    @property
+    @cached_property
     def arm_samples(self) -> int:
         """Samples after reset before the memory holds settled data (+2 for the central difference)."""
-        return int(math.ceil(FILTER_SETTLE_S * self.fs_hz)) + self.memory_samples + 2
+        return _settle_samples(self.fs_hz) + self.memory_samples + 2
 
     @cached_property
     def sos(self) -> np.ndarray:
-        # SPEC §2: 3rd-order Butterworth low-pass.
-        return butter(3, self.cutoff_hz, btype="low", fs=self.fs_hz, output="sos")
+        return _lowpass_sos(self.fs_hz, self.cutoff_hz)
+
+    @cached_property
+    def detector_thresholds(self) -> np.ndarray:
+        """Per channel va, vb, vc, ia, ib, ic."""
+        return np.array([self.dv_pickup_v] * 3 + [self.di_pickup_a] * 3)
 
 
 @dataclass(frozen=True)
@@ -170,7 +183,14 @@ class TD21Settings:
             f_hz=self.f_hz, cutoff_hz=self.cutoff_hz, p_cycles=self.p_cycles,
             freeze_memory=self.freeze_memory, hold_time_s=self.hold_time_s, guard_s=self.guard_s)
 
-    @property
+    @cached_property
+    def drop_coefficients(self) -> np.ndarray:
+        """m R1, m (R0 − R1), m L1, m (L0 − L1) of the reach-point drop (SPEC §3), and K."""
+        m = self.reach
+        return np.array([m * self.r1_ohm, m * (self.r0_ohm - self.r1_ohm), m * self.l1_h,
+                         m * (self.l0_h - self.l1_h), self.k_restraint])
+
+    @cached_property
     def trip_samples(self) -> int:
         # The sum must be above zero for this many consecutive samples.
         return int(math.ceil(self.t_trip_s * self.fs_hz - 1e-9))
@@ -297,14 +317,14 @@ class QuadSettings:
     def samples_per_cycle(self) -> int:
         return _samples_per_cycle(type(self).__name__, self.fs_hz, self.f_hz)
 
-    @property
+    @cached_property
     def arm_samples(self) -> int:
         """Samples after reset before the DFT window holds settled data (+1 for the mimic)."""
-        return int(math.ceil(FILTER_SETTLE_S * self.fs_hz)) + self.samples_per_cycle + 1
+        return _settle_samples(self.fs_hz) + self.samples_per_cycle + 1
 
     @cached_property
     def sos(self) -> np.ndarray:
-        return butter(3, self.cutoff_hz, btype="low", fs=self.fs_hz, output="sos")
+        return _lowpass_sos(self.fs_hz, self.cutoff_hz)
 
     @property
     def z1_ohm(self) -> complex:

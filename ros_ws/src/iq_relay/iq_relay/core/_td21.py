@@ -13,10 +13,13 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ._events import TripEvent, edge_events
-from ._frontend import (MODE_EXPIRED, CentralDifferenceState, IncrementalState,
-                        central_difference_initial_state, central_difference_step, check_batch,
-                        incremental_initial_state, incremental_step, lowpass_initial_state, lowpass_step)
+from ._errors import InputError
+from ._element import StreamingElement
+from ._events import TripEvent, edge_events, has_edges
+from ._frontend import (MODE_EXPIRED, MODE_WINDOW, NON_FINITE, CentralDifferenceState, IncrementalState,
+                        _central_difference_kernel, _incremental_kernel, _lowpass_kernel,
+                        central_difference_initial_state, channels, check_shapes, incremental_initial_state,
+                        lowpass_initial_state)
 from ._settings import CRITERIA, TD21Settings
 
 __all__ = [
@@ -171,41 +174,59 @@ def td21_initial_state(settings: TD21Settings) -> TD21State:
 def td21_step(settings: TD21Settings, state: TD21State, v: np.ndarray,
               i: np.ndarray) -> tuple[TD21Output, TD21State]:
     """Process a batch: v, i float64 (n, 3) phases a, b, c, primary V and A."""
-    v, i = check_batch(v, i)
+    v, i = check_shapes(v, i)
     fe = settings.frontend
-    sample_start = int(state.incremental.counters[0])
-    x, lowpass = lowpass_step(fe.sos, state.lowpass, np.concatenate((v, i), axis=1))
-    inc, incremental = incremental_step(fe, state.incremental, x)
-    xm, dx, difference = central_difference_step(
-        state.difference, np.concatenate((inc.delta, inc.reference), axis=1), settings.fs_hz)
-    m = settings.reach
-    psi_op, psi_rst = _psi_kernel(xm, dx, m * settings.r1_ohm, m * (settings.r0_ohm - settings.r1_ohm),
-                                  m * settings.l1_h, m * (settings.l0_h - settings.l1_h),
-                                  settings.k_restraint)
-    rs, running = running_sum_step(settings, state.running, psi_op, psi_rst, inc.window_open)
-    operated = {name: rs.operated[c] for c, name in enumerate(CRITERIA)}
+    inc, rs = state.incremental, state.running
+    sample_start = int(inc.counters[0])
+    # The kernel advances copies; the given state stays as it was.
+    new = TD21State(state.lowpass.copy(), IncrementalState(inc.history.copy(), inc.frozen.copy(),
+                                                           inc.counters.copy()),
+                    CentralDifferenceState(state.difference.previous.copy()),
+                    RunningSumState(rs.running_sum.copy(), rs.previous_op.copy(), rs.previous_rst.copy(),
+                                    rs.positive_run.copy(), rs.operated.copy()))
+    n_inc, n_rs = new.incremental, new.running
+    psi_op, psi_rst, running_sum, operated, mode, finite, changed = _td21_kernel(
+        v, i, fe.sos, new.lowpass, n_inc.history, n_inc.frozen, n_inc.counters, fe.detector_thresholds,
+        new.difference.previous, n_rs.running_sum, n_rs.previous_op, n_rs.previous_rst, n_rs.positive_run,
+        n_rs.operated, fe.memory_samples, fe.guard_samples, fe.hold_samples, fe.arm_samples,
+        fe.freeze_memory, settings.fs_hz, settings.drop_coefficients, settings.trip_samples,
+        settings.e_threshold_vs)
+    if not finite:
+        raise InputError(NON_FINITE)
+    detection = int(n_inc.counters[2])
     events: list[TripEvent] = []
-    for c, name in enumerate(CRITERIA):
-        events += edge_events(ELEMENT_TD21, rs.operated[c], state.running.operated[c], sample_start,
-                              settings.fs_hz, name, inc.detection_sample)
-    events.sort(key=lambda e: e.sample)
-    out = TD21Output(sample_start, psi_op, psi_rst, rs.running_sum, operated, inc.mode, tuple(events),
-                     inc.detection_sample if inc.detection_sample >= 0 else None,
-                     bool(inc.mode[-1] == MODE_EXPIRED))
-    return out, TD21State(lowpass, incremental, difference, running)
+    if changed:
+        for c, name in enumerate(CRITERIA):
+            events += edge_events(ELEMENT_TD21, operated[c], rs.operated[c], sample_start, settings.fs_hz,
+                                  name, detection)
+        events.sort(key=lambda e: e.sample)
+    out = TD21Output(sample_start, psi_op, psi_rst, running_sum,
+                     {name: operated[c] for c, name in enumerate(CRITERIA)}, mode, tuple(events),
+                     detection if detection >= 0 else None, bool(mode[-1] == MODE_EXPIRED))
+    return out, new
 
 
-class TD21Element:
-    """Stateful convenience wrapper: `process(v, i)` batch after batch, `reset()` after bad data."""
+@numba.njit(cache=True)
+def _td21_kernel(v, i, sos, zi, history, frozen, counters, thresholds, previous, e, prev_op, prev_rst, run,
+                 operated, memory, guard, hold, arm, freeze, fs_hz, drop, trip_samples, e_threshold):
+    """The stages above in one compiled call (one dispatch per batch), advancing the state in place."""
+    x, finite = channels(v, i)
+    if not finite:
+        empty = np.empty((0, 6))
+        return empty, empty, empty, np.empty((2, 0, 6), np.bool_), np.empty(0, np.int8), False, False
+    before = operated.copy()
+    y = _lowpass_kernel(sos, zi, x)
+    delta, reference, mode = _incremental_kernel(y, history, frozen, counters, thresholds, memory, guard, hold,
+                                                 arm, freeze)
+    mid, dxdt = _central_difference_kernel(previous, np.concatenate((delta, reference), axis=1), fs_hz)
+    psi_op, psi_rst = _psi_kernel(mid, dxdt, drop[0], drop[1], drop[2], drop[3], drop[4])
+    running_sum, operated_out = _running_sum_kernel(psi_op, psi_rst, mode == MODE_WINDOW, e, prev_op, prev_rst,
+                                                    run, operated, 1.0 / fs_hz, trip_samples, e_threshold)
+    return psi_op, psi_rst, running_sum, operated_out, mode, True, has_edges(operated_out, before)
 
-    def __init__(self, settings: TD21Settings) -> None:
-        self.settings = settings
-        self.state = td21_initial_state(settings)
 
-    def process(self, v: np.ndarray, i: np.ndarray) -> TD21Output:
-        out, self.state = td21_step(self.settings, self.state, v, i)
-        return out
+class TD21Element(StreamingElement):
+    """TD21 element (SPEC §3); output `TD21Output`."""
 
-    def reset(self) -> None:
-        """Forget all history; the element re-arms once its memory holds settled data again."""
-        self.state = td21_initial_state(self.settings)
+    _step = staticmethod(td21_step)
+    _initial_state = staticmethod(td21_initial_state)
