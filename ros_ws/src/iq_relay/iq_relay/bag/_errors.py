@@ -1,0 +1,41 @@
+"""The one error hierarchy of the bag format: every failure to write or read a bag is a BagError."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["BagError", "NotABagError", "UnknownMessageTypeError", "CorruptBagError", "TruncatedBagError"]
+
+
+class BagError(Exception):
+    """Base of every error raised by iq_relay.bag."""
+
+
+class NotABagError(BagError):
+    """The path holds nothing that can be read as an MCAP bag (no file, or no MCAP magic)."""
+
+
+class UnknownMessageTypeError(BagError):
+    """A message type whose definition (.msg under AMENT_PREFIX_PATH) or Python class cannot be found."""
+
+
+class CorruptBagError(BagError):
+    """Part of an MCAP file could not be read; the rest was.
+
+    Carries what was recovered so a caller can judge whether the remainder is
+    still useful (replay uses it): `recovered_messages` and the log time of the
+    last one (`last_log_time_ns`, None if nothing was recovered).
+    """
+
+    def __init__(self, path: Path, detail: str, *, recovered_messages: int, last_log_time_ns: int | None) -> None:
+        self.path = path
+        self.detail = detail
+        self.recovered_messages = recovered_messages
+        self.last_log_time_ns = last_log_time_ns
+        up_to = (f" up to log time {last_log_time_ns} ns ({last_log_time_ns / 1e9:.9f} s since the epoch)"
+                 if last_log_time_ns is not None else "")
+        super().__init__(f"{path}: {detail}; {recovered_messages} messages recovered{up_to}")
+
+
+class TruncatedBagError(CorruptBagError):
+    """The MCAP file ends before its footer: the writer was killed or the disk filled up."""

@@ -1,0 +1,224 @@
+"""Reading bags robustly: every message that can be read is returned, and what could not be is reported.
+
+The MCAP file is streamed from its start, never through its summary, so a
+file without a footer (a recorder killed mid-run, a full disk) reads as far
+as its last complete chunk. A chunk whose CRC or compression is damaged is
+skipped and the chunks after it are still read. What could not be read is a
+CorruptBagError (TruncatedBagError when the file just ends early) saying
+how many messages were recovered and up to which log time; `read_bag`
+raises it after yielding everything, or hands it to `on_damage`, and
+`load_bag` returns it in the report next to the records.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import re
+import struct
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+from mcap.exceptions import McapError, RecordLengthLimitExceeded
+from mcap.records import Channel, Chunk, Footer, McapRecord, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from ._errors import BagError, CorruptBagError, NotABagError, TruncatedBagError, UnknownMessageTypeError
+from ._schema import split_type_name
+from ._writer import METADATA_FILE
+
+__all__ = ["BagRecord", "BagTopic", "BagReadReport", "read_bag", "load_bag", "message_class", "decode_message"]
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+# What parsing a damaged file raises: short reads (struct), bad records (mcap), CRC and UTF-8
+# mismatches (ValueError), undecompressible chunks (lz4 raises RuntimeError).
+_DAMAGE = (McapError, struct.error, ValueError, RuntimeError, EOFError)
+
+
+@dataclass(frozen=True)
+class BagRecord:
+    topic: str
+    type_name: str  # "pkg/msg/Type"
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes  # CDR, as received
+
+
+@dataclass(frozen=True)
+class BagTopic:
+    name: str
+    type_name: str
+    message_encoding: str  # "cdr"
+    schema_encoding: str  # "ros2msg"
+    offered_qos_yaml: str  # rosbag2's offered_qos_profiles channel metadata
+    type_hash: str  # RIHS01, "" if the writer did not know it
+
+
+@dataclass
+class BagReadReport:
+    """Everything read from a bag: records in log-time order, topics, and what could not be read."""
+
+    path: Path
+    records: list[BagRecord] = field(default_factory=list)
+    topics: dict[str, BagTopic] = field(default_factory=dict)
+    problems: list[CorruptBagError] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return not self.problems
+
+
+@dataclass
+class _FileScan:
+    records: list[BagRecord]
+    topics: dict[str, BagTopic]
+    problems: list[CorruptBagError]
+
+
+def _natural_key(path: Path) -> tuple[Any, ...]:
+    return tuple(int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name))
+
+
+def _bag_files(path: Path) -> list[Path]:
+    """The MCAP files of a bag directory (as its metadata.yaml lists them, else all *.mcap) or the file itself."""
+    if path.is_file():
+        return [path]
+    if not path.is_dir():
+        raise NotABagError(f"{path}: no such bag directory or MCAP file")
+    try:
+        info = yaml.safe_load((path / METADATA_FILE).read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        listed = [path / name for name in info["relative_file_paths"]]
+    except (OSError, yaml.YAMLError, TypeError, KeyError):
+        listed = []  # a killed recorder leaves no metadata.yaml: the files speak for themselves
+    files = [p for p in listed if p.is_file()] or sorted(path.glob("*.mcap"), key=_natural_key)
+    if not files:
+        raise NotABagError(f"{path}: the directory holds no .mcap file")
+    return files
+
+
+def _damage(path: Path, detail: str, records: list[BagRecord], *, truncated: bool) -> CorruptBagError:
+    last = max((r.log_time_ns for r in records), default=None)
+    kind = TruncatedBagError if truncated else CorruptBagError
+    return kind(path, detail, recovered_messages=len(records), last_log_time_ns=last)
+
+
+def _scan_file(path: Path) -> _FileScan:
+    size = path.stat().st_size
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    records: list[BagRecord] = []
+    problems: list[CorruptBagError] = []
+    orphans = 0
+
+    def take(record: McapRecord) -> None:
+        nonlocal orphans
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                orphans += 1
+                return
+            schema = schemas.get(channel.schema_id)
+            records.append(BagRecord(channel.topic, schema.name if schema else "", record.log_time,
+                                     record.publish_time, record.data))
+
+    with open(path, "rb") as stream:
+        head = stream.read(len(MCAP_MAGIC))
+        if not MCAP_MAGIC.startswith(head):
+            raise NotABagError(f"{path}: not an MCAP file (it does not start with the MCAP magic)")
+        stream.seek(0)
+        footer_seen = False
+        try:
+            # record_size_limit: a damaged length field must not make the reader allocate gigabytes.
+            for record in StreamReader(stream, emit_chunks=True, record_size_limit=size).records:
+                if isinstance(record, Chunk):
+                    try:
+                        chunk_records = breakup_chunk(record, validate_crc=True)
+                    except _DAMAGE as exc:
+                        problems.append(_damage(path, f"a chunk of log times {record.message_start_time}.."
+                                                f"{record.message_end_time} ns is damaged ({exc}); skipped it",
+                                                records, truncated=False))
+                        continue
+                    for inner in chunk_records:
+                        take(inner)
+                elif isinstance(record, Footer):
+                    footer_seen = True
+                else:
+                    take(record)
+        except _DAMAGE as exc:
+            position = stream.tell()
+            # A record that claims more bytes than the file has left was cut off, as much as a short read.
+            if position >= size or isinstance(exc, RecordLengthLimitExceeded):
+                where = "after its footer" if footer_seen else "before its footer"
+                problems.append(_damage(path, f"truncated: the file ends at byte {size} {where} (the writer "
+                                        "was stopped before closing it)", records, truncated=True))
+            else:
+                problems.append(_damage(path, f"unreadable from byte {position} of {size} "
+                                        f"({type(exc).__name__}: {exc})", records, truncated=False))
+    if orphans:
+        problems.append(_damage(path, f"{orphans} messages of channels without a channel record were skipped",
+                                records, truncated=False))
+    topics = {}
+    for channel in channels.values():
+        schema = schemas.get(channel.schema_id)
+        topics[channel.topic] = BagTopic(channel.topic, schema.name if schema else "", channel.message_encoding,
+                                         schema.encoding if schema else "",
+                                         channel.metadata.get("offered_qos_profiles", ""),
+                                         channel.metadata.get("topic_type_hash", ""))
+    return _FileScan(records, topics, problems)
+
+
+def load_bag(path: str | os.PathLike[str]) -> BagReadReport:
+    """Read a bag directory or an .mcap file entirely. Raises only NotABagError; damage goes to `problems`."""
+    report = BagReadReport(Path(path))
+    for file in _bag_files(report.path):
+        scan = _scan_file(file)
+        report.records.extend(scan.records)
+        report.topics.update(scan.topics)
+        report.problems.extend(scan.problems)
+    report.records.sort(key=lambda r: r.log_time_ns)  # stable: equal log times keep their file order
+    return report
+
+
+def read_bag(path: str | os.PathLike[str], *,
+             on_damage: Callable[[CorruptBagError], None] | None = None) -> Iterator[BagRecord]:
+    """Yield the records of a bag directory or .mcap file in log-time order.
+
+    After the last record, each part that could not be read is passed to
+    `on_damage`, or, without one, the first is raised (TruncatedBagError for a
+    file that ends early): a plain loop uses every readable record before it
+    learns that some were missing.
+    """
+    report = load_bag(path)
+    yield from report.records
+    for problem in report.problems:
+        if on_damage is None:
+            raise problem
+        on_damage(problem)
+
+
+def message_class(type_name: str) -> type[Any]:
+    """The generated Python class of "pkg/msg/Type" (for deserializing and for raw subscriptions)."""
+    package, namespace, name = split_type_name(type_name)
+    try:
+        return getattr(importlib.import_module(f"{package}.{namespace}"), name)
+    except (ImportError, AttributeError) as exc:
+        raise UnknownMessageTypeError(f"no Python message class for {type_name} ({exc}); "
+                                      "is its package built and sourced?") from exc
+
+
+def decode_message(record: BagRecord) -> Any:
+    """The ROS message of a record, deserialized by rclpy with the installed type support."""
+    from rclpy.serialization import deserialize_message  # the format itself does not need ROS
+
+    try:
+        return deserialize_message(record.data, message_class(record.type_name))
+    except (RuntimeError, ValueError) as exc:
+        raise BagError(f"a {record.type_name} message on {record.topic} at log time {record.log_time_ns} ns "
+                       f"does not deserialize: {exc}") from exc
