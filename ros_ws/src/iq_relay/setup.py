@@ -17,6 +17,7 @@ setup(
     entry_points={
         "console_scripts": [
             "sv_monitor = iq_relay.sv_monitor:main",
+            "mcap_recorder = iq_relay.nodes.recorder:main",
         ],
     },
 )

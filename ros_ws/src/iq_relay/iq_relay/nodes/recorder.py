@@ -1,0 +1,186 @@
+"""MCAP recorder: every topic of the graph, raw, into a rosbag2-layout bag on the lab's one time base.
+
+`python -m iq_relay.nodes.recorder --out runs/case1 [--topics /bus1/sampled_values ...]`
+records until SIGINT/SIGTERM, then closes the bag and prints one JSON line:
+{"path": ..., "messages": {topic: n}, "sampled_values_gaps": {topic: n}, "lost": n}.
+
+Log time and publish time of a message are its header stamp, read from the
+CDR bytes, so MCAP log times, header stamps and simulation time agree (the
+lab's messages all start with a std_msgs/Header); a message without one gets
+the latest stamp seen on any topic. The requested QoS follows rosbag2's
+adaptation to the publishers' offers (rosbag2_storage Rosbag2QoS::
+adapt_request_to_offers), so transient-local topics deliver their history.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.event_handler import QoSMessageLostInfo, SubscriptionEventCallbacks, UnsupportedEventTypeError
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rclpy.topic_endpoint_info import TopicEndpointInfo
+
+from grid_sim.runtime import run_nodes
+from iq_msgs.msg import SampledValues
+from iq_relay.bag import BagWriter, UnknownMessageTypeError, header_stamp_ns, load_schema, message_class, \
+    offered_qos_yaml
+
+__all__ = ["McapRecorder", "SampleCounterGaps", "request_qos", "main"]
+
+SAMPLED_VALUES_TYPE = "iq_msgs/msg/SampledValues"
+
+
+def request_qos(offers: Sequence[TopicEndpointInfo]) -> QoSProfile:
+    """A subscription QoS every publisher in `offers` delivers to, keeping their history (rosbag2's rule)."""
+    depth = max((o.qos_profile.depth for o in offers), default=0)
+    # Fast DDS reports no history for remote writers (depth 0): then keep everything rather than guess.
+    qos = (QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth) if depth > 1
+           else QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1))
+    reliable = all(o.qos_profile.reliability == ReliabilityPolicy.RELIABLE for o in offers)
+    latched = all(o.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for o in offers)
+    qos.reliability = ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT
+    qos.durability = DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
+    return qos
+
+
+class SampleCounterGaps:
+    """Counts breaks in a SampledValues stream's sample counter: a batch not starting where the last one ended."""
+
+    def __init__(self) -> None:
+        self.gaps = 0
+        self._next_sample: int | None = None
+
+    def observe(self, first_sample: int, n_samples: int) -> None:
+        if self._next_sample is not None and first_sample != self._next_sample:
+            self.gaps += 1
+        self._next_sample = first_sample + n_samples
+
+
+def _default_bag_dir() -> str:
+    return datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")  # rosbag2's default bag name
+
+
+class McapRecorder(Node):
+    def __init__(self, parameter_overrides: Sequence[Parameter] | None = None) -> None:
+        super().__init__("mcap_recorder", parameter_overrides=list(parameter_overrides or []))
+        period = FloatingPointRange(from_value=0.05, to_value=10.0, step=0.0)
+        out = self.declare_parameter("output_dir", "", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="bag directory to create (empty: rosbag2_YYYY_MM_DD-HH_MM_SS here)")).value
+        topics = self.declare_parameter("topics", [], ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+            description="topics to record (empty: every topic)")).value
+        discovery_s = self.declare_parameter("discovery_period_s", 0.5, ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True, floating_point_range=[period],
+            description="how often to look for new topics, s")).value
+        flush_s = self.declare_parameter("flush_period_s", 0.25, ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True, floating_point_range=[period],
+            description="how often the chunk in progress is written out; a killed recorder loses at most this, s"
+        )).value
+        self._wanted = {t if t.startswith("/") else "/" + t for t in topics}
+        self._bag = BagWriter(Path(out or _default_bag_dir()))
+        self._recording: dict[str, object] = {}  # topic: its raw subscription (not Node._subscriptions)
+        self._unrecordable: set[str] = set()
+        self._gaps: dict[str, SampleCounterGaps] = {}
+        self._latest_stamp_ns: int | None = None
+        self.lost = 0
+        self._closed = False
+        self.create_timer(discovery_s, self._discover)
+        self.create_timer(flush_s, self._bag.flush)
+        self._discover()
+        self.get_logger().info(f"recording to {self._bag.mcap_path}")
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._recording or topic in self._unrecordable:
+                continue
+            if self._wanted and topic not in self._wanted:
+                continue
+            if any(part.startswith("_") for part in topic.split("/")):
+                continue  # hidden topics (services, actions), as rosbag2 leaves them out by default
+            offers = self.get_publishers_info_by_topic(topic)
+            if not offers:
+                continue  # only subscribers so far: no offer to adapt the QoS to yet
+            self._subscribe(topic, types[0], offers)
+
+    def _subscribe(self, topic: str, type_name: str, offers: Sequence[TopicEndpointInfo]) -> None:
+        try:
+            msg_type = message_class(type_name)
+            header_first = load_schema(type_name).header_first
+            self._bag.add_topic(topic, type_name, offered_qos_yaml(o.qos_profile for o in offers))
+        except UnknownMessageTypeError as exc:
+            self._unrecordable.add(topic)
+            self.get_logger().warning(f"not recording {topic}: {exc}")
+            return
+        if type_name == SAMPLED_VALUES_TYPE:
+            self._gaps[topic] = SampleCounterGaps()
+
+        def on_message(data: bytes) -> None:
+            self._record(topic, header_first, data)
+
+        qos = request_qos(offers)
+        try:
+            sub = self.create_subscription(msg_type, topic, on_message, qos, raw=True,
+                                           event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost))
+        except UnsupportedEventTypeError:  # an RMW without the message-lost event: gaps are still counted
+            sub = self.create_subscription(msg_type, topic, on_message, qos, raw=True)
+        self._recording[topic] = sub
+        self.get_logger().info(f"recording {topic} ({type_name})")
+
+    def _record(self, topic: str, header_first: bool, data: bytes) -> None:
+        stamp_ns = header_stamp_ns(data) if header_first else None
+        if stamp_ns is None:
+            # Simulated time starts at a real epoch, so before any stamp the wall clock is the nearest guess.
+            stamp_ns = self._latest_stamp_ns if self._latest_stamp_ns is not None else time.time_ns()
+        else:
+            self._latest_stamp_ns = stamp_ns
+        self._bag.write(topic, data, log_time_ns=stamp_ns, publish_time_ns=stamp_ns)
+        gaps = self._gaps.get(topic)
+        if gaps is not None:
+            batch = deserialize_message(data, SampledValues)
+            gaps.observe(batch.first_sample, len(batch.va))
+
+    def _on_lost(self, info: QoSMessageLostInfo) -> None:
+        self.lost += info.total_count_change
+        self.get_logger().warning(f"the middleware reports {info.total_count_change} lost messages")
+
+    def is_done(self) -> bool:
+        return False  # records until the runtime is told to stop
+
+    def finish(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._bag.custom_data.update({"iq_relay.lost_messages": str(self.lost),
+                                      "iq_relay.sampled_values_gaps": json.dumps(self.gaps())})
+        self._bag.close()
+        print(json.dumps({"path": str(self._bag.path), "messages": self._bag.message_counts,
+                          "sampled_values_gaps": self.gaps(), "lost": self.lost}), flush=True)
+
+    def gaps(self) -> dict[str, int]:
+        return {topic: g.gaps for topic, g in self._gaps.items()}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mcap_recorder", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", help="bag directory to create (default: rosbag2_YYYY_MM_DD-HH_MM_SS)")
+    parser.add_argument("--topics", nargs="+", default=[], help="topics to record (default: every topic)")
+    args, ros_args = parser.parse_known_args(argv)
+    overrides = [Parameter("topics", Parameter.Type.STRING_ARRAY, args.topics)] if args.topics else []
+    if args.out:
+        overrides.append(Parameter("output_dir", Parameter.Type.STRING, args.out))
+    return run_nodes(lambda: [McapRecorder(overrides)], ros_args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

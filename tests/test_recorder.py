@@ -1,0 +1,79 @@
+"""The MCAP recorder over real Fast DDS: every batch recorded on the one time base, and a killed recorder's bag."""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from _procs import finish, last_json, start
+from grid_sim import topics
+from grid_sim.runtime import EXIT_INTERRUPTED
+from grid_sim.timebase import join_ns
+from iq_relay.bag import TruncatedBagError, decode_message, load_bag, read_bag
+
+pytestmark = pytest.mark.ros
+
+BATCHES = 500
+BATCH = 5  # sv_smoke's default: 1 ms at 5 kHz
+
+
+def test_recorder_records_every_batch_with_log_time_equal_to_the_header_stamp(tmp_path: Path) -> None:
+    bag_dir = tmp_path / "run"
+    recorder = start("iq_relay.nodes.recorder", "--out", str(bag_dir))
+    publisher = start("grid_sim.sv_smoke", "--batches", str(BATCHES))  # starts once the recorder subscribed
+    code_pub, _, err_pub = finish(publisher)
+    assert code_pub == 0, err_pub
+    recorder.send_signal(signal.SIGINT)
+    code, out, err = finish(recorder)
+    assert code == EXIT_INTERRUPTED, err
+    summary = last_json(out)
+    assert summary["path"] == str(bag_dir)
+    assert summary["messages"][topics.SAMPLED_VALUES] == BATCHES
+    assert summary["sampled_values_gaps"] == {topics.SAMPLED_VALUES: 0}
+    assert summary["lost"] == 0
+
+    report = load_bag(bag_dir)
+    assert report.complete, report.problems
+    assert (bag_dir / "metadata.yaml").is_file()
+    records = [r for r in report.records if r.topic == topics.SAMPLED_VALUES]
+    batches = [decode_message(r) for r in records]
+    assert [b.first_sample for b in batches] == [k * BATCH for k in range(BATCHES)]
+    for record, batch in zip(records, batches):
+        assert record.log_time_ns == record.publish_time_ns == join_ns(batch.header.stamp.sec,
+                                                                       batch.header.stamp.nanosec)
+
+
+def test_recorder_killed_mid_run_leaves_a_bag_readable_up_to_the_break(tmp_path: Path) -> None:
+    bag_dir = tmp_path / "killed"
+    mcap = bag_dir / "killed_0.mcap"
+    recorder = start("iq_relay.nodes.recorder", "--out", str(bag_dir))
+    publisher = start("grid_sim.sv_smoke", "--batches", "20000")
+    try:
+        # Kill once several flushed chunks are on disk; the deadline only keeps a broken run from hanging.
+        deadline = time.monotonic() + 60.0
+        while not (mcap.is_file() and mcap.stat().st_size > 100_000):
+            assert recorder.poll() is None, finish(recorder)[2]
+            assert time.monotonic() < deadline, "the recorder wrote no data"
+            time.sleep(0.05)
+        recorder.kill()
+        recorder.wait()
+    finally:
+        publisher.send_signal(signal.SIGINT)
+        finish(publisher)
+        if recorder.poll() is None:
+            recorder.kill()
+        finish(recorder)
+
+    report = load_bag(bag_dir)
+    (problem,) = report.problems
+    assert isinstance(problem, TruncatedBagError)
+    assert "truncated" in str(problem) and "messages recovered" in str(problem)
+    batches = [decode_message(r) for r in report.records if r.topic == topics.SAMPLED_VALUES]
+    assert len(batches) > 100
+    assert [b.first_sample for b in batches] == [k * BATCH for k in range(len(batches))]
+    with pytest.raises(TruncatedBagError):
+        for _ in read_bag(bag_dir):
+            pass
