@@ -10,6 +10,8 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
+from rclpy.duration import Infinite
+from rclpy.qos import HistoryPolicy, LivelinessPolicy, QoSProfile
 from rclpy.serialization import serialize_message
 
 from grid_sim import topics
@@ -179,20 +181,15 @@ def test_header_stamp_is_read_from_the_cdr_bytes() -> None:
 
 
 def test_offered_qos_yaml_has_rosbag2_fields_and_infinite_durations() -> None:
-    class Infinite:
-        nanoseconds = 9_223_372_036_854_775_807
-
-    qos = topics.EVENTS_QOS
-    qos_copy = type(qos)(history=qos.history, depth=qos.depth, reliability=qos.reliability,
-                         durability=qos.durability)
-    (profile,) = yaml.safe_load(offered_qos_yaml([qos_copy]))
+    (profile,) = yaml.safe_load(offered_qos_yaml([topics.EVENTS_QOS]))
     assert list(profile) == ["history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
                              "liveliness_lease_duration", "avoid_ros_namespace_conventions"]
-    assert profile["deadline"] == {"sec": 0, "nsec": 0}
-    infinite = type("Q", (), {k: getattr(qos, k) for k in ("history", "depth", "reliability", "durability",
-                                                            "liveliness", "avoid_ros_namespace_conventions")})
-    infinite.deadline = infinite.lifespan = infinite.liveliness_lease_duration = Infinite()
-    (profile,) = yaml.safe_load(offered_qos_yaml([infinite]))
+    assert profile["deadline"] == {"sec": 0, "nsec": 0} and profile["liveliness"] == "system_default"
+    # What Fast DDS reports for a remote publisher: no history, infinite durations.
+    remote = QoSProfile(history=HistoryPolicy.UNKNOWN, depth=0, deadline=Infinite, lifespan=Infinite,
+                        liveliness=LivelinessPolicy.AUTOMATIC, liveliness_lease_duration=Infinite)
+    (profile,) = yaml.safe_load(offered_qos_yaml([remote]))
+    assert profile["history"] == "unknown" and profile["liveliness"] == "automatic"
     assert profile["lifespan"] == {"sec": 9_223_372_036, "nsec": 854_775_807}  # RMW_DURATION_INFINITE
 
 

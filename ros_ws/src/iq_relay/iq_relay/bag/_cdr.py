@@ -19,4 +19,4 @@ def header_stamp_ns(data: bytes) -> int | None:
     if order is None or len(data) < 12:
         return None
     sec, nanosec = struct.unpack_from(f"{order}iI", data, 4)
-    return sec * NS_PER_S + nanosec
+    return int(sec) * NS_PER_S + int(nanosec)

@@ -32,8 +32,10 @@ class CorruptBagError(BagError):
         self.detail = detail
         self.recovered_messages = recovered_messages
         self.last_log_time_ns = last_log_time_ns
-        up_to = (f" up to log time {last_log_time_ns} ns ({last_log_time_ns / 1e9:.9f} s since the epoch)"
-                 if last_log_time_ns is not None else "")
+        up_to = ""
+        if last_log_time_ns is not None:
+            sec, nsec = divmod(last_log_time_ns, 1_000_000_000)  # exact: a float has no room for the nanoseconds
+            up_to = f" up to log time {last_log_time_ns} ns ({sec}.{nsec:09d} s since the epoch)"
         super().__init__(f"{path}: {detail}; {recovered_messages} messages recovered{up_to}")
 
 

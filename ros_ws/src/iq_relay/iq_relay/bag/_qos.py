@@ -22,23 +22,36 @@ NS_PER_S = 1_000_000_000
 
 
 class _Policy(Protocol):
-    name: str
+    @property
+    def name(self) -> str: ...
 
 
 class _Duration(Protocol):
-    nanoseconds: int
+    @property
+    def nanoseconds(self) -> int: ...
 
 
 class QoSLike(Protocol):
-    history: _Policy
-    depth: int
-    reliability: _Policy
-    durability: _Policy
-    deadline: _Duration
-    lifespan: _Duration
-    liveliness: _Policy
-    liveliness_lease_duration: _Duration
-    avoid_ros_namespace_conventions: bool
+    """What is read of a QoS profile; rclpy.qos.QoSProfile has it."""
+
+    @property
+    def history(self) -> _Policy: ...
+    @property
+    def depth(self) -> int: ...
+    @property
+    def reliability(self) -> _Policy: ...
+    @property
+    def durability(self) -> _Policy: ...
+    @property
+    def deadline(self) -> _Duration: ...
+    @property
+    def lifespan(self) -> _Duration: ...
+    @property
+    def liveliness(self) -> _Policy: ...
+    @property
+    def liveliness_lease_duration(self) -> _Duration: ...
+    @property
+    def avoid_ros_namespace_conventions(self) -> bool: ...
 
 
 def _duration(d: _Duration) -> dict[str, int]:
@@ -62,4 +75,4 @@ def _profile(q: QoSLike) -> dict[str, Any]:
 
 def offered_qos_yaml(profiles: Iterable[QoSLike]) -> str:
     """The publishers' offered QoS as the `offered_qos_profiles` YAML string of rosbag2's MCAP channels."""
-    return yaml.safe_dump([_profile(q) for q in profiles], sort_keys=False, default_flow_style=False)
+    return str(yaml.safe_dump([_profile(q) for q in profiles], sort_keys=False, default_flow_style=False))

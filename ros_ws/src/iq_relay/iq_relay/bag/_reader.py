@@ -207,10 +207,11 @@ def message_class(type_name: str) -> type[Any]:
     """The generated Python class of "pkg/msg/Type" (for deserializing and for raw subscriptions)."""
     package, namespace, name = split_type_name(type_name)
     try:
-        return getattr(importlib.import_module(f"{package}.{namespace}"), name)
+        cls: type[Any] = getattr(importlib.import_module(f"{package}.{namespace}"), name)
     except (ImportError, AttributeError) as exc:
         raise UnknownMessageTypeError(f"no Python message class for {type_name} ({exc}); "
                                       "is its package built and sourced?") from exc
+    return cls
 
 
 def decode_message(record: BagRecord) -> Any:

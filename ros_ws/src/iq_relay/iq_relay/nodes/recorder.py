@@ -21,6 +21,7 @@ import time
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.event_handler import QoSMessageLostInfo, SubscriptionEventCallbacks, UnsupportedEventTypeError
@@ -71,19 +72,19 @@ def _default_bag_dir() -> str:
 
 
 class McapRecorder(Node):
-    def __init__(self, parameter_overrides: Sequence[Parameter] | None = None) -> None:
+    def __init__(self, parameter_overrides: Sequence[Parameter[Any]] | None = None) -> None:
         super().__init__("mcap_recorder", parameter_overrides=list(parameter_overrides or []))
         period = FloatingPointRange(from_value=0.05, to_value=10.0, step=0.0)
-        out = self.declare_parameter("output_dir", "", ParameterDescriptor(
+        out: str = self.declare_parameter("output_dir", "", ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
             description="bag directory to create (empty: rosbag2_YYYY_MM_DD-HH_MM_SS here)")).value
-        topics = self.declare_parameter("topics", [], ParameterDescriptor(
+        topics: list[str] = self.declare_parameter("topics", [], ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
             description="topics to record (empty: every topic)")).value
-        discovery_s = self.declare_parameter("discovery_period_s", 0.5, ParameterDescriptor(
+        discovery_s: float = self.declare_parameter("discovery_period_s", 0.5, ParameterDescriptor(
             type=ParameterType.PARAMETER_DOUBLE, read_only=True, floating_point_range=[period],
             description="how often to look for new topics, s")).value
-        flush_s = self.declare_parameter("flush_period_s", 0.25, ParameterDescriptor(
+        flush_s: float = self.declare_parameter("flush_period_s", 0.25, ParameterDescriptor(
             type=ParameterType.PARAMETER_DOUBLE, read_only=True, floating_point_range=[period],
             description="how often the chunk in progress is written out; a killed recorder loses at most this, s"
         )).value
@@ -176,7 +177,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", help="bag directory to create (default: rosbag2_YYYY_MM_DD-HH_MM_SS)")
     parser.add_argument("--topics", nargs="+", default=[], help="topics to record (default: every topic)")
     args, ros_args = parser.parse_known_args(argv)
-    overrides = [Parameter("topics", Parameter.Type.STRING_ARRAY, args.topics)] if args.topics else []
+    overrides: list[Parameter[Any]] = [Parameter("topics", Parameter.Type.STRING_ARRAY, args.topics)] if args.topics else []
     if args.out:
         overrides.append(Parameter("output_dir", Parameter.Type.STRING, args.out))
     return run_nodes(lambda: [McapRecorder(overrides)], ros_args)
