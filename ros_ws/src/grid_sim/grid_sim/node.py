@@ -20,11 +20,13 @@ Wiring only, around `grid_sim.emt.Simulator`:
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 
@@ -104,6 +106,8 @@ class GridSimNode(Node):
                 raise ScenarioError(f"window_batches × batch_size / fs + 2 ms = {ahead_s * 1e3:.1f} ms must stay below "
                                     f"breaker_time_s = {p['breaker_time_s'] * 1e3:.1f} ms, or a trip could come "
                                     "after its breaker instant was simulated")
+        # Load the compiled kernel now (numba's cache), not on the first paced batch.
+        Simulator(self.scenario).advance(1)
         self._sim = Simulator(self.scenario)
         self.epoch_ns = int(p["epoch_ns"]) or epoch_now_ns()
         self._total = self.scenario.n_samples
@@ -111,6 +115,7 @@ class GridSimNode(Node):
         self._events_published = 0
         self._trip_commanded = False
         self._started_at: float | None = None
+        self._started_ns: int | None = None
         self._sent_batches = 0
         self._wait_since = time.monotonic()
         self._finished_at: float | None = None
@@ -132,8 +137,9 @@ class GridSimNode(Node):
                 missing = sorted(self._consumers - self._progress.keys())
                 raise TimeoutError(f"consumers {missing} did not report within {self._p['start_timeout_s']} s")
             return False
-        if not self._consumers and self._sv_pub.get_subscription_count() == 0:
-            return False  # nobody listens yet: a merging unit on an empty network would lose the run
+        # Every consumer's subscription must be matched too, or the first batches could go unseen.
+        if self._sv_pub.get_subscription_count() < max(len(self._consumers), 1):
+            return False  # (with no consumers named: somebody must listen, or the run is lost)
         return True
 
     def _tick(self) -> None:
@@ -143,6 +149,7 @@ class GridSimNode(Node):
             if not self._ready():
                 return
             self._started_at = time.monotonic()
+            self._started_ns = time.monotonic_ns()
         if self._p["pacing"] == "realtime":
             due = int((time.monotonic() - self._started_at) * self._fs / self._batch) + 1
             while self._sent_batches < due and not self._all_sent():
@@ -165,6 +172,10 @@ class GridSimNode(Node):
         return self._sim.next_sample >= self._total
 
     def _consumers_done(self) -> bool:
+        # A merging unit on the wall clock waits for nobody; in max pacing the case ends only
+        # once every consumer has the whole stream (the logger then judges complete runs).
+        if self._p["pacing"] == "realtime":
+            return True
         return all(self._progress.get(c, 0) >= self._total for c in self._consumers)
 
     def _on_progress(self, msg: StreamProgress) -> None:
@@ -236,9 +247,23 @@ class GridSimNode(Node):
         # Linger a little after the end so the last messages are acknowledged before the process ends.
         return self._finished_at is not None and time.monotonic() - self._finished_at > 0.5
 
+    def departure_stats(self) -> dict[str, float]:
+        """Realtime pacing: how late each batch left against its due time start + k·period (the jitter)."""
+        if not self.departures_ns or self._started_ns is None:
+            return {}
+        period_ns = self._batch / self._fs * 1e9
+        due = self._started_ns + period_ns * np.arange(len(self.departures_ns))
+        late_us = (np.asarray(self.departures_ns, dtype=np.float64) - due) / 1e3
+        return {"batches": len(self.departures_ns), "period_us": period_ns / 1e3,
+                "lateness_p50_us": float(np.percentile(late_us, 50)),
+                "lateness_p99_us": float(np.percentile(late_us, 99)), "lateness_max_us": float(late_us.max()),
+                "lateness_min_us": float(late_us.min())}
+
     def finish(self) -> None:
         self.get_logger().info(f"published {self._sent_batches} batches ({self._sim.next_sample} samples)"
                                + (f", {self.late_trips} late trips" if self.late_trips else ""))
+        if self._p["pacing"] == "realtime":
+            print(json.dumps({"node": self.get_name(), "departures": self.departure_stats()}), flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -71,13 +71,16 @@ def default_graph(args: argparse.Namespace, out_dir: Path, relays: Sequence[Rela
         closed_loop=args.closed_loop, breaker_time_s=args.breaker_time,
         trip_relays=[r.relay_id for r in relays]), ends_run=True)]
     for r in relays:
+        # Stall supervision only where time is the wall clock; in max pacing the progress reports
+        # are the lockstep (every batch), in realtime only the start needs them (1 a second is plenty).
         nodes.append(NodeSpec(r.relay_id, "iq_relay.nodes.relay", (r.kind,), params=dict(
-            relay_id=r.relay_id, stall_timeout_s=0.1 if realtime else 0.0, **r.params)))
+            relay_id=r.relay_id, stall_timeout_s=0.1 if realtime else 0.0,
+            progress_every_batches=1000 if realtime else 1, **r.params)))
     nodes.append(NodeSpec("comparison_logger", "iq_relay.nodes.logger", params=dict(
         out_dir=str(out_dir), exit_after_cases=1), ends_run=True))
     if args.record:
-        nodes.append(NodeSpec("mcap_recorder", "iq_relay.nodes.recorder", ("--out", str(out_dir / "bag")),
-                              params=dict(report_progress=True)))
+        nodes.append(NodeSpec("mcap_recorder", "iq_relay.nodes.recorder", params=dict(
+            output_dir=str(out_dir / "bag"), progress_every_batches=1000 if realtime else 1)))
     return nodes
 
 
@@ -106,7 +109,7 @@ def _run_single_process(nodes: Sequence[NodeSpec]) -> int:
                 made.append(ComparisonLogger(n.name, parameter_overrides=overrides))
             elif n.module == "iq_relay.nodes.recorder":
                 from iq_relay.nodes.recorder import McapRecorder
-                made.append(McapRecorder(n.name, out_dir=n.args[1], parameter_overrides=overrides))
+                made.append(McapRecorder(overrides, node_name=n.name))
         return made
 
     # The run ends when grid_sim and the logger are done; the recorder and relays then stop.

@@ -8,6 +8,7 @@ read by attribute, so recorded messages decode to the same batches.
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,6 +46,12 @@ class SampleBatch:
         return self.first_sample + self.n
 
 
+def _as_float64(values: Any) -> np.ndarray:
+    if isinstance(values, array) and values.typecode == "d":
+        return np.frombuffer(values, dtype=np.float64)
+    return np.asarray(values, dtype=np.float64)
+
+
 def batch_from_msg(msg: Any) -> SampleBatch:
     """Check a SampledValues message's structure and return its samples as arrays.
 
@@ -63,8 +70,12 @@ def batch_from_msg(msg: Any) -> SampleBatch:
     rate = float(msg.sample_rate_hz)
     if not (np.isfinite(rate) and rate > 0.0):
         raise StreamError(f"{where}: sample_rate_hz must be a positive finite number, got {rate!r}")
-    v = np.column_stack([np.asarray(getattr(msg, name), dtype=np.float64) for name in ("va", "vb", "vc")])
-    i = np.column_stack([np.asarray(getattr(msg, name), dtype=np.float64) for name in ("ia", "ib", "ic")])
+    # One (n, 6) block, filled column by column: rclpy hands float64[] fields over as
+    # array('d'), which numpy reads without a copy through the buffer protocol.
+    block = np.empty((n, 6))
+    for k, name in enumerate(PHASE_FIELDS):
+        block[:, k] = _as_float64(getattr(msg, name))
+    v, i = block[:, :3], block[:, 3:]
     return SampleBatch(sv_id=str(msg.sv_id), conf_rev=int(msg.conf_rev), first_sample=int(msg.first_sample),
                        sample_rate_hz=rate, stamp_ns=join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
                        quality=int(msg.quality), v=v, i=i)

@@ -23,7 +23,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.event_handler import QoSMessageLostInfo, SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -31,8 +31,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
+from grid_sim import topics as lab_topics
 from grid_sim.runtime import run_nodes
-from iq_msgs.msg import SampledValues
+from iq_msgs.msg import SampledValues, StreamProgress
 from iq_relay.bag import BagWriter, UnknownMessageTypeError, header_stamp_ns, load_schema, message_class, \
     offered_qos_yaml
 
@@ -67,13 +68,24 @@ class SampleCounterGaps:
         self._next_sample = first_sample + n_samples
 
 
+# The graph's own topics and the QoS their publishers offer (grid_sim.topics).
+_LAB_TOPICS = (
+    (lab_topics.SAMPLED_VALUES, SAMPLED_VALUES_TYPE, lab_topics.SAMPLED_VALUES_QOS),
+    (lab_topics.FAULT_EVENTS, "iq_msgs/msg/FaultEvent", lab_topics.EVENTS_QOS),
+    (lab_topics.TRIPS, "iq_msgs/msg/Trip", lab_topics.EVENTS_QOS),
+    (lab_topics.TEST_TRIPS, "iq_msgs/msg/Trip", lab_topics.EVENTS_QOS),
+    (lab_topics.RELAY_STATE, "iq_msgs/msg/RelayState", lab_topics.STATE_QOS),
+)
+
+
 def _default_bag_dir() -> str:
     return datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")  # rosbag2's default bag name
 
 
 class McapRecorder(Node):
-    def __init__(self, parameter_overrides: Sequence[Parameter[Any]] | None = None) -> None:
-        super().__init__("mcap_recorder", parameter_overrides=list(parameter_overrides or []))
+    def __init__(self, parameter_overrides: Sequence[Parameter[Any]] | None = None,
+                 node_name: str = "mcap_recorder", **kwargs: Any) -> None:
+        super().__init__(node_name, parameter_overrides=list(parameter_overrides or []), **kwargs)
         period = FloatingPointRange(from_value=0.05, to_value=10.0, step=0.0)
         out: str = self.declare_parameter("output_dir", "", ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
@@ -88,6 +100,14 @@ class McapRecorder(Node):
             type=ParameterType.PARAMETER_DOUBLE, read_only=True, floating_point_range=[period],
             description="how often the chunk in progress is written out; a killed recorder loses at most this, s"
         )).value
+        every = self.declare_parameter("progress_every_batches", 0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=100000, step=1)],
+            description="publish StreamProgress every this many recorded batches, so the simulator in max "
+                        "pacing never outruns the recorder (0: never)")).value
+        self._progress_every = int(every)
+        self._progress_pub = self.create_publisher(StreamProgress, lab_topics.STREAM_PROGRESS, lab_topics.EVENTS_QOS)
+        self._sv_batches = 0
         self._wanted = {t if t.startswith("/") else "/" + t for t in topics}
         self._bag = BagWriter(Path(out or _default_bag_dir()))
         self._recording: dict[str, object] = {}  # topic: its raw subscription (not Node._subscriptions)
@@ -98,6 +118,13 @@ class McapRecorder(Node):
         self._closed = False
         self.create_timer(discovery_s, self._discover)
         self.create_timer(flush_s, self._bag.flush)
+        # The lab's own topics are subscribed at once, before any publisher exists, so that
+        # nothing published after this node reports ready can be missed; others by discovery.
+        for topic, type_name, qos in _LAB_TOPICS:
+            if not self._wanted or topic in self._wanted:
+                self._subscribe(topic, type_name, (), offered=qos)
+        if self._progress_every:
+            self._publish_progress(0)
         self._discover()
         self.get_logger().info(f"recording to {self._bag.mcap_path}")
 
@@ -114,11 +141,13 @@ class McapRecorder(Node):
                 continue  # only subscribers so far: no offer to adapt the QoS to yet
             self._subscribe(topic, types[0], offers)
 
-    def _subscribe(self, topic: str, type_name: str, offers: Sequence[TopicEndpointInfo]) -> None:
+    def _subscribe(self, topic: str, type_name: str, offers: Sequence[TopicEndpointInfo],
+                   offered: QoSProfile | None = None) -> None:
         try:
             msg_type = message_class(type_name)
             header_first = load_schema(type_name).header_first
-            self._bag.add_topic(topic, type_name, offered_qos_yaml(o.qos_profile for o in offers))
+            profiles = [offered] if offered is not None else [o.qos_profile for o in offers]
+            self._bag.add_topic(topic, type_name, offered_qos_yaml(profiles))
         except UnknownMessageTypeError as exc:
             self._unrecordable.add(topic)
             self.get_logger().warning(f"not recording {topic}: {exc}")
@@ -129,7 +158,7 @@ class McapRecorder(Node):
         def on_message(data: bytes) -> None:
             self._record(topic, header_first, data)
 
-        qos = request_qos(offers)
+        qos = offered if offered is not None else request_qos(offers)
         try:
             sub = self.create_subscription(msg_type, topic, on_message, qos, raw=True,
                                            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost))
@@ -150,6 +179,15 @@ class McapRecorder(Node):
         if gaps is not None:
             batch = deserialize_message(data, SampledValues)
             gaps.observe(batch.first_sample, len(batch.va))
+            self._sv_batches += 1
+            if self._progress_every and self._sv_batches % self._progress_every == 0:
+                self._publish_progress(batch.first_sample + len(batch.va), batch.sv_id)
+
+    def _publish_progress(self, next_sample: int, sv_id: str = "") -> None:
+        msg = StreamProgress(consumer=self.get_name(), sv_id=sv_id, next_sample=next_sample)
+        if self._latest_stamp_ns is not None:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self._latest_stamp_ns, 1_000_000_000)
+        self._progress_pub.publish(msg)
 
     def _on_lost(self, info: QoSMessageLostInfo) -> None:
         self.lost += info.total_count_change

@@ -72,6 +72,9 @@ _COMMON_SPECS = (
     ParamSpec("relay_id", "", "this relay instance's id in trips and comparisons (default: the node name)"),
     ParamSpec("stall_timeout_s", 0.1, "block when no batch arrives for this long (s); 0 disables", (0.0, 60.0)),
     ParamSpec("report_progress", True, "publish StreamProgress (the simulator's lockstep in max pacing)"),
+    ParamSpec("progress_every_batches", 1, "StreamProgress every this many batches", (1, 10000)),
+    ParamSpec("state_every_batches", 5, "RelayState every this many batches (values at that batch's last sample)",
+              (1, 10000)),
 )
 
 
@@ -88,7 +91,8 @@ class RelayNode(Node):
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         common = ValidatedParameters(self, _with_defaults(_COMMON_SPECS, {
-            "relay_id": node_name, "stall_timeout_s": 0.1, "report_progress": True}), dict, self._on_common)
+            "relay_id": node_name, "stall_timeout_s": 0.1, "report_progress": True, "progress_every_batches": 1,
+            "state_every_batches": 5}), dict, self._on_common)
         self._common = common.values
         self.relay_id: str = common.values["relay_id"] or node_name
         # The parameters' defaults are the cores' own (channel.default_values): written once.
@@ -100,6 +104,7 @@ class RelayNode(Node):
         self._fs = self.channel.settings.fs_hz
         self._sv_id = ""
         self._next_sample = 0
+        self._batches = 0
         self._blocked, self._reason = True, "no data yet"
         self.trips_published = 0
         self._trip_pub = self.create_publisher(Trip, topics.TRIPS, topics.EVENTS_QOS)
@@ -147,10 +152,11 @@ class RelayNode(Node):
             self.get_logger().error(f"{d.event.element} decision at sample {d.sample} suppressed: element blocked")
         for d in result.decisions:
             self._publish_trip(d)
-        if result.element_output is not None:
+        self._batches += 1
+        if result.element_output is not None and self._batches % self._common["state_every_batches"] == 0:
             self._publish_state(result.element_output, batch.end_sample - 1, result.guard.blocked)
         self._next_sample = max(self._next_sample, batch.end_sample)
-        if self._common["report_progress"]:
+        if self._common["report_progress"] and self._batches % self._common["progress_every_batches"] == 0:
             self._publish_progress()
 
     def _publish_trip(self, d: Decision) -> None:
