@@ -9,6 +9,7 @@ the first failing code. No ROS import.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -35,8 +36,20 @@ def python_module(name: str, module: str, *args: str, ends_run: bool = True) -> 
     return ProcessSpec(name, [sys.executable, "-m", module, *args], ends_run=ends_run)
 
 
-def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: float = 0.05) -> int:
+def _cpu_s(pid: int) -> float | None:
+    """User + system CPU time of a live process, from /proc (Linux)."""
+    try:
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: float = 0.05,
+              report_cpu: bool = False) -> int:
+    """Run the processes; with report_cpu, print one JSON line per process with its CPU use at the end."""
     interrupted = False
+    cpu: dict[str, float] = {}
 
     def on_signal(signum: int, _frame: object) -> None:
         nonlocal interrupted
@@ -51,14 +64,28 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
             procs[spec.name] = subprocess.Popen(list(spec.argv), env={**os.environ, **spec.env},
                                                 start_new_session=True)
         enders = [spec.name for spec in specs if spec.ends_run]
+        started = time.monotonic()
+        polls = 0
         while not interrupted and any(procs[n].poll() is None for n in enders):
+            polls += 1
+            if report_cpu and polls % 20 == 0:  # about once a second: the last reading before each ends
+                for n, p in procs.items():
+                    used = _cpu_s(p.pid)
+                    if used is not None:
+                        cpu[n] = used
             failed = [n for n, p in procs.items() if p.poll() not in (None, 0)]
             if failed:
                 print(f"supervisor: {failed[0]} exited with {procs[failed[0]].returncode}; stopping the others",
                       file=sys.stderr)
                 break
             time.sleep(poll_s)
+        wall_s = time.monotonic() - started
         _stop_all(procs, grace_s)
+        if report_cpu:
+            for n in procs:
+                used = cpu.get(n, 0.0)
+                print(json.dumps({"node": n, "cpu_s": round(used, 2), "wall_s": round(wall_s, 2),
+                                  "cpu_pct_of_one_core": round(100.0 * used / wall_s, 1)}), flush=True)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)

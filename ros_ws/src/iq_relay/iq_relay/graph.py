@@ -84,9 +84,11 @@ def default_graph(args: argparse.Namespace, out_dir: Path, relays: Sequence[Rela
     return nodes
 
 
-def _run_processes(nodes: Sequence[NodeSpec]) -> int:
+def _run_processes(nodes: Sequence[NodeSpec], report_cpu: bool = False) -> int:
+    # The recorder starts first, so that it is subscribed before anything is published.
+    ordered = sorted(nodes, key=lambda n: n.module != "iq_relay.nodes.recorder")
     return supervise([ProcessSpec(n.name, [sys.executable, "-m", n.module, *n.args, *n.ros_args()],
-                                  ends_run=n.ends_run) for n in nodes])
+                                  ends_run=n.ends_run) for n in ordered], report_cpu=report_cpu)
 
 
 def _run_single_process(nodes: Sequence[NodeSpec]) -> int:
@@ -134,6 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--open-loop", dest="closed_loop", action="store_false", help="trips do not open the breaker")
     p.add_argument("--no-record", dest="record", action="store_false", help="do not record to MCAP")
     p.add_argument("--single-process", action="store_true", help="all nodes in this process on one executor")
+    p.add_argument("--report-cpu", action="store_true", help="print each node process's CPU use at the end")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: out/<time>_<case>)")
     return p
 
@@ -147,7 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"run: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, output in {out_dir}", file=sys.stderr, flush=True)
     try:
         nodes = default_graph(args, out_dir.resolve())
-        code = _run_single_process(nodes) if args.single_process else _run_processes(nodes)
+        code = _run_single_process(nodes) if args.single_process else _run_processes(nodes, args.report_cpu)
     finally:
         if claim is not None:
             claim.release()

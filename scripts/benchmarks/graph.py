@@ -1,0 +1,145 @@
+"""Node-graph benchmark, realtime pacing: trip latency, batch jitter, recorder loss and CPU per node.
+
+    scripts/bench graph [--segments 30] [--soak-minutes 10] [--skip-soak]
+
+1. latency: a paced 5 kHz stream in 1 ms batches (a stored SG fault case,
+   0.2 s pre-fault + 0.15 s fault, repeated with a continuous sample counter)
+   goes to relay processes (TD21 time, TD21 threshold, quadrilateral); each
+   Trip's latency is its arrival at the listener (the logger's place) minus the
+   publish time of the batch holding its deciding sample. Same process, same
+   monotonic clock for both ends.
+2. soak: the whole graph (grid_sim realtime, three relays, logger, recorder)
+   for --soak-minutes of simulated = wall time; recorder loss, batch departure
+   lateness and CPU per node process.
+Every figure is printed as one JSON object a line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from _procs import finish, start  # noqa: E402
+from _ros import Spinner, snapshot  # noqa: E402
+from grid_sim import topics  # noqa: E402
+from grid_sim.domains import claim_domain  # noqa: E402
+from grid_sim.emt import Scenario, simulate  # noqa: E402
+from grid_sim.timebase import sample_stamp_ns, split_ns  # noqa: E402
+from iq_msgs.msg import SampledValues, StreamProgress, Trip  # noqa: E402
+
+BATCH = 5
+FS = 5000.0
+RELAYS = (("td21_time", "td21", "time"), ("td21_threshold", "td21", "threshold"), ("quad", "quad", ""))
+
+
+def percentiles(x: np.ndarray) -> dict[str, float]:
+    return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(x.max()),
+            "mean": float(x.mean())}
+
+
+def latency(segments: int) -> None:
+    rec = simulate(Scenario(source="SG", fault_type="ABCG", m_f=0.5, r_f_ohm=0.0, duration_s=0.35))
+    v = np.tile(rec.v, (segments, 1))
+    i = np.tile(rec.i, (segments, 1))
+    epoch = time.time_ns() // 10**9 * 10**9
+    procs = []
+    for relay_id, kind, criterion in RELAYS:
+        args = ["-p", f"relay_id:={relay_id}", "-p", "stall_timeout_s:=0.1", "-p", "progress_every_batches:=100000"]
+        if criterion:
+            args += ["-p", f"criterion:={criterion}"]
+        procs.append(start("iq_relay.nodes.relay", kind, "--ros-args", "-r", f"__node:={relay_id}", *args))
+    try:
+        with Spinner("latency_bench") as s:
+            trips = s.collect(topics.TRIPS, Trip, topics.EVENTS_QOS)
+            arrivals: list[int] = []
+            progress = s.collect(topics.STREAM_PROGRESS, StreamProgress, topics.EVENTS_QOS)
+
+            def on_trip(_msg: Trip) -> None:
+                arrivals.append(time.monotonic_ns())
+
+            s.node.create_subscription(Trip, topics.TRIPS, on_trip, topics.EVENTS_QOS)
+            pub = s.node.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
+            s.wait_for(lambda: len({p.consumer for p in progress}) == len(RELAYS), 60, "the relays")
+            s.wait_for(lambda: pub.get_subscription_count() >= len(RELAYS), 30, "matched subscriptions")
+            n_batches = v.shape[0] // BATCH
+            published = np.zeros(n_batches, dtype=np.int64)
+            t0 = time.monotonic_ns()
+            for b in range(n_batches):
+                due = t0 + b * 1_000_000
+                while time.monotonic_ns() < due:
+                    pass  # busy wait: the merging unit's own clock, not the scheduler's
+                k = b * BATCH
+                msg = SampledValues(sv_id="BENCH", conf_rev=1, first_sample=k, sample_rate_hz=FS)
+                msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(sample_stamp_ns(epoch, k, FS))
+                msg.va, msg.vb, msg.vc = (v[k:k + BATCH, j].tolist() for j in range(3))
+                msg.ia, msg.ib, msg.ic = (i[k:k + BATCH, j].tolist() for j in range(3))
+                published[b] = time.monotonic_ns()
+                pub.publish(msg)
+            time.sleep(1.0)
+            with s.lock:
+                got = list(zip(trips, arrivals))
+    finally:
+        for p in procs:
+            p.send_signal(2)
+            finish(p)
+    trip_lat = np.array([(t_arr - published[t.sample // BATCH]) / 1e3 for t, t_arr in got if t.operate])
+    late = (published - (t0 + np.arange(n_batches) * 1_000_000)) / 1e3
+    print(json.dumps({"bench": "graph.trip_latency_us", "trips": int(trip_lat.size), **percentiles(trip_lat),
+                      "goal_p99_us": 1000.0}), flush=True)
+    print(json.dumps({"bench": "graph.publisher_lateness_us", "batches": int(n_batches), **percentiles(late)}),
+          flush=True)
+
+
+def soak(minutes: float) -> None:
+    out = Path(tempfile.mkdtemp(prefix="iq_soak_"))
+    t = time.monotonic()
+    run = subprocess.run([sys.executable, "-m", "iq_relay.graph", "--pacing", "realtime", "--source", "SG",
+                          "--fault", "none", "--duration", str(60.0 * minutes), "--report-cpu", "--out", str(out)],
+                         capture_output=True, text=True)
+    wall = time.monotonic() - t
+    lines = [json.loads(line) for line in run.stdout.splitlines() if line.startswith("{")]
+    recorder = next((x for x in lines if "sampled_values_gaps" in x), {})
+    departures = next((x["departures"] for x in lines if "departures" in x), {})
+    expected = round(60.0 * minutes * FS / BATCH)
+    recorded = recorder.get("messages", {}).get(topics.SAMPLED_VALUES, 0)
+    print(json.dumps({"bench": "graph.soak", "minutes": minutes, "wall_s": round(wall, 1), "exit_code": run.returncode,
+                      "batches_expected": expected, "batches_recorded": recorded,
+                      "recorder_lost": expected - recorded,
+                      "recorder_gaps": recorder.get("sampled_values_gaps", {}).get(topics.SAMPLED_VALUES),
+                      "dds_lost": recorder.get("lost"), "departure_lateness": departures, "bag": str(out / "bag")}),
+          flush=True)
+    for x in lines:
+        if "cpu_s" in x:
+            print(json.dumps({"bench": "graph.cpu", **x}), flush=True)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--segments", type=int, default=30, help="repetitions of the fault case (latency part)")
+    parser.add_argument("--soak-minutes", type=float, default=10.0, help="length of the soak run")
+    parser.add_argument("--skip-soak", action="store_true")
+    parser.add_argument("--skip-latency", action="store_true")
+    args = parser.parse_args()
+    claim = claim_domain()
+    try:
+        if not args.skip_latency:
+            latency(args.segments)
+        if not args.skip_soak:
+            soak(args.soak_minutes)
+    finally:
+        claim.release()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
