@@ -81,15 +81,24 @@ def test_test_flag_is_passed_on_not_blocked() -> None:
     assert d.verdict is Verdict.PROCESS and d.test and not d.blocked
 
 
-def test_stall_is_reported_once_and_restarts_the_element() -> None:
+def test_stall_is_reported_once_and_continuous_data_goes_on() -> None:
     guard = StreamGuard(rearm_samples=REARM, stall_timeout_s=0.1)
     nxt = feed_good(guard, 0, 100)
     assert guard.check_stall(0.05) is None
     reason = guard.check_stall(0.2)
-    assert reason is not None and "stalled" in reason
+    assert reason is not None and "stalled" in reason and guard.stalled
     assert guard.check_stall(0.3) is None
+    # The queued, continuous samples arrive: the element's memory is still one signal.
     d = guard.judge(batch(nxt), 0.4)
-    assert d.verdict is Verdict.RESET_AND_PROCESS and "stall" in d.reason
+    assert d.verdict is Verdict.PROCESS and not d.blocked and not guard.stalled
+
+
+def test_stall_followed_by_a_gap_restarts_the_element() -> None:
+    guard = StreamGuard(rearm_samples=REARM, stall_timeout_s=0.1)
+    nxt = feed_good(guard, 0, 100)
+    assert guard.check_stall(0.2) is not None
+    d = guard.judge(batch(nxt + 50 * N), 0.4)
+    assert d.verdict is Verdict.RESET_AND_PROCESS and d.blocked and "gap" in d.reason
 
 
 @pytest.mark.parametrize("kwargs", [dict(rearm_samples=0), dict(rearm_samples=10, stall_timeout_s=-0.1),

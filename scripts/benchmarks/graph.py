@@ -47,14 +47,14 @@ def percentiles(x: np.ndarray) -> dict[str, float]:
             "mean": float(x.mean())}
 
 
-def latency(segments: int) -> None:
+def latency(segments: int, relays: tuple = RELAYS) -> None:
     rec = simulate(Scenario(source="SG", fault_type="ABCG", m_f=0.5, r_f_ohm=0.0, duration_s=0.35))
     v = np.tile(rec.v, (segments, 1))
     i = np.tile(rec.i, (segments, 1))
     epoch = time.time_ns() // 10**9 * 10**9
     procs = []
-    for relay_id, kind, criterion in RELAYS:
-        args = ["-p", f"relay_id:={relay_id}", "-p", "stall_timeout_s:=0.1", "-p", "progress_every_batches:=100000"]
+    for relay_id, kind, criterion in relays:
+        args = ["-p", f"relay_id:={relay_id}", "-p", "stall_timeout_s:=0.1", "-p", "progress_every_batches:=10000"]
         if criterion:
             args += ["-p", f"criterion:={criterion}"]
         procs.append(start("iq_relay.nodes.relay", kind, "--ros-args", "-r", f"__node:={relay_id}", *args))
@@ -69,15 +69,16 @@ def latency(segments: int) -> None:
 
             s.node.create_subscription(Trip, topics.TRIPS, on_trip, topics.EVENTS_QOS)
             pub = s.node.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
-            s.wait_for(lambda: len({p.consumer for p in progress}) == len(RELAYS), 60, "the relays")
-            s.wait_for(lambda: pub.get_subscription_count() >= len(RELAYS), 30, "matched subscriptions")
+            s.wait_for(lambda: len({p.consumer for p in progress}) == len(relays), 60, "the relays")
+            s.wait_for(lambda: pub.get_subscription_count() >= len(relays), 30, "matched subscriptions")
             n_batches = v.shape[0] // BATCH
             published = np.zeros(n_batches, dtype=np.int64)
             t0 = time.monotonic_ns()
             for b in range(n_batches):
                 due = t0 + b * 1_000_000
-                while time.monotonic_ns() < due:
-                    pass  # busy wait: the merging unit's own clock, not the scheduler's
+                wait_ns = due - time.monotonic_ns()
+                if wait_ns > 0:
+                    time.sleep(wait_ns / 1e9)  # sleeping releases the GIL for the listener thread
                 k = b * BATCH
                 msg = SampledValues(sv_id="BENCH", conf_rev=1, first_sample=k, sample_rate_hz=FS)
                 msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(sample_stamp_ns(epoch, k, FS))
@@ -129,11 +130,13 @@ def main() -> int:
     parser.add_argument("--soak-minutes", type=float, default=10.0, help="length of the soak run")
     parser.add_argument("--skip-soak", action="store_true")
     parser.add_argument("--skip-latency", action="store_true")
+    parser.add_argument("--relays", nargs="+", default=[r[0] for r in RELAYS], choices=[r[0] for r in RELAYS],
+                        help="relay processes in the latency part")
     args = parser.parse_args()
     claim = claim_domain()
     try:
         if not args.skip_latency:
-            latency(args.segments)
+            latency(args.segments, tuple(r for r in RELAYS if r[0] in args.relays))
         if not args.skip_soak:
             soak(args.soak_minutes)
     finally:

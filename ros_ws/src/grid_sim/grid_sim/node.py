@@ -27,55 +27,44 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from grid_sim import topics
 from grid_sim.emt import Scenario, ScenarioError, Simulator
-from grid_sim.runtime import run_nodes
+from grid_sim.pacing import StreamPacer, lateness_stats
+from grid_sim.runtime import descriptor, run_nodes
 from grid_sim.timebase import epoch_now_ns, sample_stamp_ns, split_ns
 from iq_msgs.msg import FaultEvent, SampledValues, StreamProgress, Trip
 
 __all__ = ["GridSimNode", "main"]
 
-PACINGS = ("realtime", "max")
 ZONE1_REACH = 0.8  # SPEC §1: zone 1 of both relays; the case's "expected" is judged against it
 
 
-def _descriptor(description: str, lo: float | None = None, hi: float | None = None,
-                integer: bool = False) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description)
-    if lo is not None and hi is not None:
-        if integer:
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-        else:
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-    return d
-
-
 _PARAMETERS: tuple[tuple[str, Any, ParameterDescriptor], ...] = (
-    ("source", "GFM2", _descriptor("sending source: SG, GFM1 or GFM2")),
-    ("fault_type", "ABCG", _descriptor("ABCG, ABC, AG, BC, BCG or none")),
-    ("m_f", 0.7, _descriptor("fault distance from the relay, per unit of line length, in (0, 1)", 0.0, 1.0)),
-    ("r_f_ohm", 5.0, _descriptor("fault resistance per phase (Ω)", 0.0, 1e4)),
-    ("inception_deg", 0.0, _descriptor("point-on-wave of v_a at inception (0°: positive-going zero)", -360.0, 360.0)),
-    ("prefault_s", 0.2, _descriptor("pre-fault time before the earliest inception (s)", 0.0, 3600.0)),
-    ("duration_s", 0.5, _descriptor("length of the run, pre-fault included (s)", 0.001, 86400.0)),
-    ("sample_rate_hz", 5000.0, _descriptor("merging-unit rate (Hz): 4000, 4800 or 5000", 1000.0, 20000.0)),
-    ("batch_size", 5, _descriptor("samples per SampledValues message", 1, 10000, integer=True)),
-    ("pacing", "max", _descriptor("realtime (wall clock) or max (as fast as the consumers keep up)")),
-    ("lockstep_consumers", [""], _descriptor("node names whose StreamProgress gates the stream (both pacings wait "
+    ("source", "GFM2", descriptor("sending source: SG, GFM1 or GFM2")),
+    ("fault_type", "ABCG", descriptor("ABCG, ABC, AG, BC, BCG or none")),
+    ("m_f", 0.7, descriptor("fault distance from the relay, per unit of line length, in (0, 1)", 0.0, 1.0)),
+    ("r_f_ohm", 5.0, descriptor("fault resistance per phase (Ω)", 0.0, 1e4)),
+    ("inception_deg", 0.0, descriptor("point-on-wave of v_a at inception (0°: positive-going zero)", -360.0, 360.0)),
+    ("prefault_s", 0.2, descriptor("pre-fault time before the earliest inception (s)", 0.0, 3600.0)),
+    ("duration_s", 0.5, descriptor("length of the run, pre-fault included (s)", 0.001, 86400.0)),
+    ("sample_rate_hz", 5000.0, descriptor("merging-unit rate (Hz): 4000, 4800 or 5000", 1000.0, 20000.0)),
+    ("batch_size", 5, descriptor("samples per SampledValues message", 1, 10000, integer=True)),
+    ("pacing", "max", descriptor("realtime (wall clock) or max (as fast as the consumers keep up)")),
+    ("lockstep_consumers", [""], descriptor("node names whose StreamProgress gates the stream (both pacings wait "
                                              "for them to be ready; max pacing also for their progress)")),
-    ("window_batches", 20, _descriptor("max pacing: batches in flight beyond the slowest consumer", 1, 1000,
+    ("window_batches", 20, descriptor("max pacing: batches in flight beyond the slowest consumer", 1, 1000,
                                        integer=True)),
-    ("start_timeout_s", 30.0, _descriptor("how long to wait for the consumers before failing (s)", 0.0, 3600.0)),
-    ("closed_loop", True, _descriptor("trips from accepted relays open the simulated breaker")),
-    ("breaker_time_s", 0.04, _descriptor("trip command to contact separation (s)", 0.0, 10.0)),
-    ("trip_relays", [""], _descriptor("relay ids whose trips the breaker accepts (empty: none)")),
-    ("trip_elements", ["td21.zone1", "quad.zone1"], _descriptor("elements whose trips the breaker accepts")),
-    ("case_id", "", _descriptor("case identifier in FaultEvent (default: from the scenario)")),
-    ("sv_id", "MU01_BUS1", _descriptor("svID of the published stream")),
-    ("epoch_ns", 0, _descriptor("time of sample 0, ns since the Unix epoch (0: now, rounded to the second)",
+    ("start_timeout_s", 30.0, descriptor("how long to wait for the consumers before failing (s)", 0.0, 3600.0)),
+    ("closed_loop", True, descriptor("trips from accepted relays open the simulated breaker")),
+    ("breaker_time_s", 0.04, descriptor("trip command to contact separation (s)", 0.0, 10.0)),
+    ("trip_relays", [""], descriptor("relay ids whose trips the breaker accepts (empty: none)")),
+    ("trip_elements", ["td21.zone1", "quad.zone1"], descriptor("elements whose trips the breaker accepts")),
+    ("case_id", "", descriptor("case identifier in FaultEvent (default: from the scenario)")),
+    ("sv_id", "MU01_BUS1", descriptor("svID of the published stream")),
+    ("epoch_ns", 0, descriptor("time of sample 0, ns since the Unix epoch (0: now, rounded to the second)",
                                 0, 2**62, integer=True)),
 )
 
@@ -86,8 +75,6 @@ class GridSimNode(Node):
         for name, default, descriptor in _PARAMETERS:
             self.declare_parameter(name, default, descriptor)
         p = {name: self.get_parameter(name).value for name, _, _ in _PARAMETERS}
-        if p["pacing"] not in PACINGS:
-            raise ScenarioError(f"pacing must be one of {PACINGS}, got {p['pacing']!r}")
         self.scenario = Scenario(source=p["source"], fault_type=p["fault_type"], m_f=p["m_f"],
                                  r_f_ohm=p["r_f_ohm"], inception_deg=p["inception_deg"],
                                  prefault_s=p["prefault_s"], duration_s=p["duration_s"],
@@ -95,7 +82,9 @@ class GridSimNode(Node):
         self._p = p
         self._fs = float(p["sample_rate_hz"])
         self._batch = int(p["batch_size"])
-        self._consumers = {c for c in p["lockstep_consumers"] if c}
+        self.pacer = StreamPacer(p["pacing"], self._fs, frozenset(p["lockstep_consumers"]),
+                                 window_samples=int(p["window_batches"]) * self._batch,
+                                 start_timeout_s=float(p["start_timeout_s"]))
         self._accepted_relays = {r for r in p["trip_relays"] if r}
         self._accepted_elements = set(p["trip_elements"])
         self.case_id = p["case_id"] or (f"{p['source']}_{p['fault_type']}_m{p['m_f']:g}_r{p['r_f_ohm']:g}"
@@ -111,15 +100,11 @@ class GridSimNode(Node):
         self._sim = Simulator(self.scenario)
         self.epoch_ns = int(p["epoch_ns"]) or epoch_now_ns()
         self._total = self.scenario.n_samples
-        self._progress: dict[str, int] = {}
         self._events_published = 0
         self._trip_commanded = False
-        self._started_at: float | None = None
-        self._started_ns: int | None = None
         self._sent_batches = 0
-        self._wait_since = time.monotonic()
         self._finished_at: float | None = None
-        self.departures_ns: list[int] = []  # wall clock of each batch's publish, for the jitter benchmark
+        self.departures: list[tuple[int, int]] = []  # (first_sample, monotonic ns) of each publish: the jitter
         self.late_trips = 0
 
         self._sv_pub = self.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
@@ -131,58 +116,26 @@ class GridSimNode(Node):
         self.create_timer(self._batch / self._fs if p["pacing"] == "realtime" else 0.001, self._tick)
 
     # --- pacing --------------------------------------------------------------------------------
-    def _ready(self) -> bool:
-        if self._consumers - self._progress.keys():
-            if time.monotonic() - self._wait_since > self._p["start_timeout_s"]:
-                missing = sorted(self._consumers - self._progress.keys())
-                raise TimeoutError(f"consumers {missing} did not report within {self._p['start_timeout_s']} s")
-            return False
-        # Every consumer's subscription must be matched too, or the first batches could go unseen.
-        if self._sv_pub.get_subscription_count() < max(len(self._consumers), 1):
-            return False  # (with no consumers named: somebody must listen, or the run is lost)
-        return True
-
     def _tick(self) -> None:
         if self._finished_at is not None:
             return
-        if self._started_at is None:
-            if not self._ready():
+        if self.pacer.started_ns is None:
+            if not self.pacer.ready(self._sv_pub.get_subscription_count()):
                 return
-            self._started_at = time.monotonic()
-            self._started_ns = time.monotonic_ns()
-        if self._p["pacing"] == "realtime":
-            due = int((time.monotonic() - self._started_at) * self._fs / self._batch) + 1
-            while self._sent_batches < due and not self._all_sent():
-                self._send_batch()
-        else:
-            self._send_max()
-        if self._all_sent() and self._consumers_done():
+            self.pacer.start()
+        while not self._all_sent() and self.pacer.may_send(self._sim.next_sample):
+            self._send_batch()
+        if self._all_sent() and self.pacer.consumers_have(self._total):
             self._publish_event(FaultEvent.EVENT_CASE_END, self._total)
             self._finished_at = time.monotonic()
-
-    def _send_max(self) -> None:
-        window = int(self._p["window_batches"]) * self._batch
-        while not self._all_sent():
-            slowest = min(self._progress.values(), default=self._sim.next_sample)
-            if self._consumers and self._sim.next_sample - slowest >= window:
-                return
-            self._send_batch()
 
     def _all_sent(self) -> bool:
         return self._sim.next_sample >= self._total
 
-    def _consumers_done(self) -> bool:
-        # A merging unit on the wall clock waits for nobody; in max pacing the case ends only
-        # once every consumer has the whole stream (the logger then judges complete runs).
-        if self._p["pacing"] == "realtime":
-            return True
-        return all(self._progress.get(c, 0) >= self._total for c in self._consumers)
-
     def _on_progress(self, msg: StreamProgress) -> None:
-        if msg.consumer in self._consumers:
-            self._progress[msg.consumer] = max(self._progress.get(msg.consumer, 0), int(msg.next_sample))
-            if self._started_at is not None and self._p["pacing"] == "max":
-                self._tick()
+        self.pacer.on_progress(msg.consumer, msg.next_sample)
+        if self.pacer.started_ns is not None and self.pacer.pacing == "max":
+            self._tick()
 
     def _send_batch(self) -> None:
         first = self._sim.next_sample
@@ -195,7 +148,7 @@ class GridSimNode(Node):
         msg.va, msg.vb, msg.vc = b.v[:, 0].tolist(), b.v[:, 1].tolist(), b.v[:, 2].tolist()
         msg.ia, msg.ib, msg.ic = b.i[:, 0].tolist(), b.i[:, 1].tolist(), b.i[:, 2].tolist()
         self._sv_pub.publish(msg)
-        self.departures_ns.append(time.monotonic_ns())
+        self.departures.append((first, time.monotonic_ns()))
         self._sent_batches += 1
         self._publish_sim_events()
 
@@ -248,16 +201,7 @@ class GridSimNode(Node):
         return self._finished_at is not None and time.monotonic() - self._finished_at > 0.5
 
     def departure_stats(self) -> dict[str, float]:
-        """Realtime pacing: how late each batch left against its due time start + k·period (the jitter)."""
-        if not self.departures_ns or self._started_ns is None:
-            return {}
-        period_ns = self._batch / self._fs * 1e9
-        due = self._started_ns + period_ns * np.arange(len(self.departures_ns))
-        late_us = (np.asarray(self.departures_ns, dtype=np.float64) - due) / 1e3
-        return {"batches": len(self.departures_ns), "period_us": period_ns / 1e3,
-                "lateness_p50_us": float(np.percentile(late_us, 50)),
-                "lateness_p99_us": float(np.percentile(late_us, 99)), "lateness_max_us": float(late_us.max()),
-                "lateness_min_us": float(late_us.min())}
+        return lateness_stats(self.departures, self.pacer)
 
     def finish(self) -> None:
         self.get_logger().info(f"published {self._sent_batches} batches ({self._sim.next_sample} samples)"

@@ -19,11 +19,12 @@ from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-__all__ = ["LabNode", "spin_until_done", "run_nodes", "EXIT_OK", "EXIT_INTERRUPTED", "EXIT_FAILED"]
+__all__ = ["descriptor", "LabNode", "spin_until_done", "run_nodes", "EXIT_OK", "EXIT_INTERRUPTED", "EXIT_FAILED"]
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -36,6 +37,18 @@ class LabNode(Protocol):
     def is_done(self) -> bool: ...
 
     def finish(self) -> None: ...
+
+
+def descriptor(description: str, lo: float | None = None, hi: float | None = None,
+               integer: bool = False) -> ParameterDescriptor:
+    """A parameter descriptor with its allowed range (closed), as `ros2 param describe` shows it."""
+    d = ParameterDescriptor(description=description)
+    if lo is not None and hi is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
 
 
 def _is_done(node: Node) -> bool:
@@ -94,6 +107,8 @@ def run_nodes(make_nodes: Callable[[], Sequence[Node]], argv: Sequence[str] | No
                 except Exception as exc:
                     print(f"error while finishing {node.get_name()}: {exc}", file=sys.stderr)
                     code = EXIT_FAILED
+        # A node may end its process with a code of its own (e.g. replay of a damaged recording).
+        code = max([code, *(int(getattr(node, "exit_code", 0)) for node in nodes)])
         executor.shutdown()
         for node in nodes:
             node.destroy_node()

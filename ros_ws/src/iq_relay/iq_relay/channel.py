@@ -119,10 +119,8 @@ class RelayChannel:
         self.restart()
 
     def check_stall(self, now_s: float) -> str | None:
-        reason = self.guard.check_stall(now_s)
-        if reason is not None:
-            self.restart()
-        return reason
+        """The stall reason when the stream has just stalled (the element keeps its memory: see guard)."""
+        return self.guard.check_stall(now_s)
 
     def feed(self, batch: SampleBatch, arrival_s: float = 0.0) -> ChannelOutput:
         if batch.sample_rate_hz != self.settings.fs_hz:

@@ -43,8 +43,9 @@ class NodeSpec:
 
 
 def _yaml(value: Any) -> str:
-    # ROS parameter values on the command line are YAML; json is YAML for these types.
-    return json.dumps(value) if not isinstance(value, str) else value
+    # ROS parameter values on the command line are YAML, and JSON is YAML for these types
+    # (a quoted string stays a string, also when empty or when it looks like a number).
+    return json.dumps(value)
 
 
 @dataclass(frozen=True)
@@ -61,15 +62,24 @@ DEFAULT_RELAYS = (
 )
 
 
+def consumers(args: argparse.Namespace, relays: Sequence[Relay] = DEFAULT_RELAYS) -> list[str]:
+    return [r.relay_id for r in relays] + (["mcap_recorder"] if args.record else [])
+
+
 def default_graph(args: argparse.Namespace, out_dir: Path, relays: Sequence[Relay] = DEFAULT_RELAYS) -> list[NodeSpec]:
-    realtime = args.pacing == "realtime"
-    consumers = [r.relay_id for r in relays] + (["mcap_recorder"] if args.record else [])
-    nodes = [NodeSpec("grid_sim", "grid_sim.node", params=dict(
+    source = NodeSpec("grid_sim", "grid_sim.node", params=dict(
         source=args.source, fault_type=args.fault, m_f=args.mf, r_f_ohm=args.rf, inception_deg=args.inception,
         prefault_s=args.prefault, duration_s=args.duration, sample_rate_hz=args.sample_rate,
-        batch_size=args.batch_size, pacing=args.pacing, lockstep_consumers=consumers,
+        batch_size=args.batch_size, pacing=args.pacing, lockstep_consumers=consumers(args, relays),
         closed_loop=args.closed_loop, breaker_time_s=args.breaker_time,
-        trip_relays=[r.relay_id for r in relays]), ends_run=True)]
+        trip_relays=[r.relay_id for r in relays]), ends_run=True)
+    return [source, *consumer_nodes(args, out_dir, relays)]
+
+
+def consumer_nodes(args: argparse.Namespace, out_dir: Path, relays: Sequence[Relay] = DEFAULT_RELAYS) -> list[NodeSpec]:
+    """The relays, the logger and (with args.record) the recorder: what listens to a stream."""
+    realtime = args.pacing == "realtime"
+    nodes = []
     for r in relays:
         # Stall supervision only where time is the wall clock; in max pacing the progress reports
         # are the lockstep (every batch), in realtime only the start needs them (1 a second is plenty).
@@ -82,6 +92,10 @@ def default_graph(args: argparse.Namespace, out_dir: Path, relays: Sequence[Rela
         nodes.append(NodeSpec("mcap_recorder", "iq_relay.nodes.recorder", params=dict(
             output_dir=str(out_dir / "bag"), progress_every_batches=1000 if realtime else 1)))
     return nodes
+
+
+def run(nodes: Sequence[NodeSpec], single_process: bool, report_cpu: bool = False) -> int:
+    return _run_single_process(nodes) if single_process else _run_processes(nodes, report_cpu)
 
 
 def _run_processes(nodes: Sequence[NodeSpec], report_cpu: bool = False) -> int:
@@ -112,6 +126,9 @@ def _run_single_process(nodes: Sequence[NodeSpec]) -> int:
             elif n.module == "iq_relay.nodes.recorder":
                 from iq_relay.nodes.recorder import McapRecorder
                 made.append(McapRecorder(overrides, node_name=n.name))
+            elif n.module == "iq_relay.nodes.replay":
+                from iq_relay.nodes.replay import ReplayNode
+                made.append(ReplayNode(n.name, parameter_overrides=overrides))
         return made
 
     # The run ends when grid_sim and the logger are done; the recorder and relays then stop.
@@ -150,7 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"run: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, output in {out_dir}", file=sys.stderr, flush=True)
     try:
         nodes = default_graph(args, out_dir.resolve())
-        code = _run_single_process(nodes) if args.single_process else _run_processes(nodes, args.report_cpu)
+        code = run(nodes, args.single_process, args.report_cpu)
     finally:
         if claim is not None:
             claim.release()

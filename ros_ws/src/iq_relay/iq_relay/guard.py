@@ -12,9 +12,11 @@ judges every batch before the element sees it:
 - test-flagged quality: the batch is processed, but whatever it decides is
   marked as test and never reaches a live breaker (IEC 61850-7-4 Beh/test);
 - no batch for longer than `stall_timeout_s`: reported as a stall (the caller
-  checks with `check_stall`), and the next batch restarts the element. A
-  timeout of 0 disables this, for streams that are not paced by a clock
-  (replay or simulation as fast as possible, where a pause is not a fault);
+  checks with `check_stall`); the element is blocked while it lasts. When the
+  stream resumes without a gap in the counter, its memory still describes one
+  continuous signal and the element goes on (what was queued is processed); a
+  gap restarts it as any gap does. A timeout of 0 disables stall supervision,
+  for streams not paced by a clock (replay or simulation as fast as possible);
 - a message that cannot be read at all (`reject`): the element restarts on
   the next good batch.
 
@@ -81,6 +83,10 @@ class StreamGuard:
     def blocked_reason(self) -> str:
         return self._reason
 
+    @property
+    def stalled(self) -> bool:
+        return self._stalled
+
     def judge(self, batch: SampleBatch, arrival_s: float) -> GuardDecision:
         """Judge the next batch; `arrival_s` is a monotonic clock reading (for stall detection)."""
         self._last_arrival_s = arrival_s
@@ -98,8 +104,7 @@ class StreamGuard:
                       f"expected {self._expected}")
             self._block(reason, self._expected)
             return GuardDecision(Verdict.RESET_AND_DROP, reason, test, True)
-        restart = self._discontinuity(batch)
-        restart = restart or self._restart
+        restart = self._discontinuity(batch) or self._restart
         self._restart, self._stalled = "", False
         self._expected = batch.end_sample
         self._rate, self._sv_id, self._conf_rev = batch.sample_rate_hz, batch.sv_id, batch.conf_rev
@@ -120,10 +125,7 @@ class StreamGuard:
             return None
         if now_s - self._last_arrival_s > self.stall_timeout_s:
             self._stalled = True
-            self._restart = "stream resumed after a stall"
-            reason = f"stream stalled: no batch for more than {self.stall_timeout_s * 1e3:.0f} ms"
-            self._block(reason, self._expected or 0)
-            return reason
+            return f"stream stalled: no batch for more than {self.stall_timeout_s * 1e3:.0f} ms"
         return None
 
     def reject(self, reason: str) -> None:

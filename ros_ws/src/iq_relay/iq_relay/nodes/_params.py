@@ -13,9 +13,11 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+from grid_sim.runtime import descriptor
 
 __all__ = ["ParamSpec", "ValidatedParameters"]
 
@@ -30,14 +32,11 @@ class ParamSpec:
     bounds: tuple[float, float] | None = None  # closed envelope, for the descriptor
 
     def descriptor(self) -> ParameterDescriptor:
-        d = ParameterDescriptor(name=self.name, description=self.description)
         if self.bounds is not None and isinstance(self.default, bool):
             raise ValueError(f"{self.name}: a bool parameter has no range")
-        if self.bounds is not None and isinstance(self.default, int):
-            d.integer_range = [IntegerRange(from_value=int(self.bounds[0]), to_value=int(self.bounds[1]), step=1)]
-        elif self.bounds is not None:
-            d.floating_point_range = [FloatingPointRange(from_value=float(self.bounds[0]),
-                                                         to_value=float(self.bounds[1]), step=0.0)]
+        lo, hi = self.bounds if self.bounds is not None else (None, None)
+        d = descriptor(self.description, lo, hi, integer=isinstance(self.default, int))
+        d.name = self.name
         return d
 
 

@@ -100,6 +100,10 @@ class RelayNode(Node):
                                              self._check_settings, self._on_settings)
         self.channel = RelayChannel(self.kind, self._settings.values,
                                     stall_timeout_s=float(self._common["stall_timeout_s"]))
+        # Load the element's compiled kernels now (numba's cache takes about a second), not on the
+        # first live batch: a relay is ready only when it can keep up with the stream.
+        self.channel.element.process(np.zeros((1, 3)), np.zeros((1, 3)))
+        self.channel.restart()
         self._epoch_ns: int | None = None
         self._fs = self.channel.settings.fs_hz
         self._sv_id = ""

@@ -1,0 +1,203 @@
+"""replay node: a recorded run's sampled values and ground truth, published again for the relays.
+
+Sources: an MCAP bag (a bag directory or an .mcap file; the recorded CDR bytes
+are published unchanged, so the relays see exactly what they saw live, on the
+same time base) or a COMTRADE record (.cfg; resampled to the relay rate and
+mapped to va..ic by `channel_map`, see iq_relay.comtrade).
+
+Pacing (grid_sim.pacing.StreamPacer): `realtime` at the original pace × `rate`,
+or `max`, as fast as the consumers named in `lockstep_consumers` keep up.
+Recorded trips and relay states are not replayed: the relays decide again.
+The case's end is announced only once every consumer has the whole stream.
+A damaged bag is replayed up to the damage, and the damage is reported.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
+
+from grid_sim import topics
+from grid_sim.pacing import StreamPacer, lateness_stats
+from grid_sim.runtime import descriptor, run_nodes
+from grid_sim.timebase import split_ns
+from iq_msgs.msg import FaultEvent, SampledValues, StreamProgress
+from iq_relay.bag import read_bag
+
+__all__ = ["ReplayNode", "ReplayItem", "bag_items", "main", "EXIT_DAMAGED"]
+
+EXIT_DAMAGED = 3  # replayed what could be read of a damaged recording
+
+
+@dataclass(frozen=True)
+class ReplayItem:
+    topic: str
+    data: bytes  # CDR
+    first_sample: int | None = None  # sampled values only
+    n_samples: int = 0
+
+
+def bag_items(path: Path, damage: list[str]) -> Iterator[ReplayItem]:
+    """The sampled values and fault events of a bag, in log-time order; damage notes go to `damage`."""
+    for record in read_bag(path, on_damage=lambda exc: damage.append(str(exc))):
+        if record.topic == topics.SAMPLED_VALUES:
+            msg = deserialize_message(record.data, SampledValues)
+            yield ReplayItem(record.topic, record.data, int(msg.first_sample), len(msg.va))
+        elif record.topic == topics.FAULT_EVENTS:
+            yield ReplayItem(record.topic, record.data)
+
+
+def comtrade_items(path: Path, channel_map: str, sample_rate_hz: float, batch_size: int,
+                   damage: list[str]) -> Iterator[ReplayItem]:
+    """A COMTRADE record as a stream (no ground truth: one case, fault type "unknown")."""
+    from iq_relay.comtrade import comtrade_batches, parse_channel_map
+
+    start = FaultEvent(event=FaultEvent.EVENT_CASE_START, case_id=path.stem, source_kind="COMTRADE",
+                       fault_type="unknown", sample_rate_hz=sample_rate_hz)
+    yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(start)))
+    end = 0
+    for batch in comtrade_batches(path, parse_channel_map(channel_map), sample_rate_hz, batch_size,
+                                  on_damage=lambda exc: damage.append(str(exc))):
+        msg = SampledValues(sv_id=path.stem, conf_rev=1, first_sample=batch.first_sample,
+                            sample_rate_hz=batch.sample_rate_hz, quality=batch.quality)
+        msg.header.frame_id = "bus1"
+        msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(batch.stamp_ns)
+        msg.va, msg.vb, msg.vc = (batch.v[:, k].tolist() for k in range(3))
+        msg.ia, msg.ib, msg.ic = (batch.i[:, k].tolist() for k in range(3))
+        end = batch.end_sample
+        yield ReplayItem(topics.SAMPLED_VALUES, bytes(serialize_message(msg)), batch.first_sample, batch.n)
+    stop = FaultEvent(event=FaultEvent.EVENT_CASE_END, case_id=path.stem, source_kind="COMTRADE",
+                      fault_type="unknown", sample_rate_hz=sample_rate_hz, sample=end)
+    yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(stop)))
+
+
+_PARAMETERS: tuple[tuple[str, Any, Any], ...] = (
+    ("path", "", descriptor("bag directory, .mcap file or COMTRADE .cfg to replay")),
+    ("pacing", "max", descriptor("realtime (original pace × rate) or max (as fast as the consumers keep up)")),
+    ("rate", 1.0, descriptor("realtime pacing: × real time", 0.001, 1000.0)),
+    ("lockstep_consumers", [""], descriptor("node names whose StreamProgress gates the stream")),
+    ("window_batches", 20, descriptor("max pacing: batches in flight beyond the slowest consumer", 1, 1000, integer=True)),
+    ("start_timeout_s", 30.0, descriptor("how long to wait for the consumers (s)", 0.0, 3600.0)),
+    ("channel_map", "", descriptor("COMTRADE: va=NAME,vb=...,ic=NAME[,v_scale=..,i_scale=..]")),
+    ("sample_rate_hz", 5000.0, descriptor("COMTRADE: the relay rate to resample to (Hz)", 1000.0, 100000.0)),
+    ("batch_size", 5, descriptor("COMTRADE: samples per message", 1, 10000, integer=True)),
+)
+
+
+class ReplayNode(Node):
+    def __init__(self, node_name: str = "replay", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        for name, default, descriptor in _PARAMETERS:
+            self.declare_parameter(name, default, descriptor)
+        p = {name: self.get_parameter(name).value for name, _, _ in _PARAMETERS}
+        path = Path(p["path"])
+        if not path.exists():
+            raise FileNotFoundError(f"nothing to replay at {path}")
+        self.damage: list[str] = []
+        if path.suffix.lower() == ".cfg":
+            if not p["channel_map"]:
+                raise ValueError("a COMTRADE replay needs channel_map (va=...,vb=...,vc=...,ia=...,ib=...,ic=...)")
+            self._items = comtrade_items(path, p["channel_map"], float(p["sample_rate_hz"]), int(p["batch_size"]),
+                                         self.damage)
+        else:
+            self._items = bag_items(path, self.damage)
+        self._p = p
+        self._pending: ReplayItem | None = None
+        self._held_end: bytes | None = None  # the case end, announced once the consumers are through
+        self._end_sample = 0
+        self._exhausted = False
+        self._finished_at: float | None = None
+        self.batches_sent = 0
+        self.departures: list[tuple[int, int]] = []
+        self.pacer: StreamPacer | None = None
+        self._sv_pub = self.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
+        self._event_pub = self.create_publisher(FaultEvent, topics.FAULT_EVENTS, topics.EVENTS_QOS)
+        self.create_subscription(StreamProgress, topics.STREAM_PROGRESS, self._on_progress, topics.EVENTS_QOS)
+        self._progress_seen: list[tuple[str, int]] = []
+        self.create_timer(0.001 if p["pacing"] == "max" else 0.0005, self._tick)
+        self.get_logger().info(f"replaying {path} ({p['pacing']}"
+                               + (f" × {p['rate']:g})" if p["pacing"] == "realtime" else ")"))
+
+    def _next(self) -> ReplayItem | None:
+        if self._pending is None and not self._exhausted:
+            self._pending = next(self._items, None)
+            self._exhausted = self._pending is None
+        return self._pending
+
+    def _make_pacer(self, fs: float) -> StreamPacer:
+        p = self._p
+        pacer = StreamPacer(p["pacing"], fs, frozenset(p["lockstep_consumers"]), rate=float(p["rate"]),
+                            window_samples=int(p["window_batches"]) * 5, start_timeout_s=float(p["start_timeout_s"]))
+        for consumer, sample in self._progress_seen:
+            pacer.on_progress(consumer, sample)
+        return pacer
+
+    def _tick(self) -> None:
+        if self._finished_at is not None:
+            return
+        while (item := self._next()) is not None:
+            if item.first_sample is None:  # a fault event: in order with the stream
+                if deserialize_message(item.data, FaultEvent).event == FaultEvent.EVENT_CASE_END:
+                    self._held_end = item.data
+                else:
+                    self._event_pub.publish(item.data)
+                self._pending = None
+                continue
+            if self.pacer is None:
+                fs = deserialize_message(item.data, SampledValues).sample_rate_hz
+                self.pacer = self._make_pacer(fs)
+            if self.pacer.started_ns is None:
+                if not self.pacer.ready(self._sv_pub.get_subscription_count()):
+                    return
+                self.pacer.start(origin_sample=item.first_sample)
+            if not self.pacer.may_send(item.first_sample):
+                return
+            self._sv_pub.publish(item.data)
+            self.departures.append((item.first_sample, time.monotonic_ns()))
+            self.batches_sent += 1
+            self._end_sample = item.first_sample + item.n_samples
+            self._pending = None
+        if self.pacer is None or self.pacer.consumers_have(self._end_sample):
+            if self._held_end is not None:
+                self._event_pub.publish(self._held_end)
+            self._finished_at = time.monotonic()
+            for note in self.damage:
+                self.get_logger().error(f"replayed up to the damage: {note}")
+
+    def _on_progress(self, msg: StreamProgress) -> None:
+        self._progress_seen.append((msg.consumer, int(msg.next_sample)))
+        if self.pacer is not None:
+            self.pacer.on_progress(msg.consumer, msg.next_sample)
+            if self.pacer.pacing == "max" and self.pacer.started_ns is not None:
+                self._tick()
+
+    def is_done(self) -> bool:
+        return self._finished_at is not None and time.monotonic() - self._finished_at > 0.5
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_DAMAGED if self.damage else 0
+
+    def finish(self) -> None:
+        self.get_logger().info(f"replayed {self.batches_sent} batches")
+        print(json.dumps({"node": self.get_name(), "replayed_batches": self.batches_sent, "damage": self.damage}),
+              flush=True)
+        if self.pacer is not None and self.pacer.pacing == "realtime":
+            print(json.dumps({"node": self.get_name(), "departures": lateness_stats(self.departures, self.pacer)}),
+                  flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_nodes(lambda: [ReplayNode()], argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""Replay a recording (MCAP bag or COMTRADE record) through the relays, the logger and optionally the recorder.
+
+    scripts/replay PATH [--max | --realtime [--rate N]] [--channel-map MAP] [--record] [--out DIR]
+
+PATH: a bag directory, an .mcap file, or a COMTRADE .cfg (then --channel-map is
+needed, e.g. "va=SBUS A V-node,vb=SBUS B V-node,...,ic=SBUS C 25 I-branch").
+The relays run with the same settings as in scripts/run; the comparison table
+is printed at the end. A damaged recording is replayed up to the damage and
+the command then exits with code 3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from grid_sim.domains import claim_domain
+from iq_relay.graph import NodeSpec, consumer_nodes, consumers, run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="scripts/replay", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("path", type=Path, help="bag directory, .mcap file or COMTRADE .cfg")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--max", dest="pacing", action="store_const", const="max",
+                      help="as fast as the relays keep up (default)")
+    pace.add_argument("--realtime", dest="pacing", action="store_const", const="realtime",
+                      help="at the original pace × --rate")
+    p.set_defaults(pacing="max")
+    p.add_argument("--rate", type=float, default=1.0, help="realtime pacing: × real time")
+    p.add_argument("--channel-map", default="", help="COMTRADE: va=NAME,...,ic=NAME[,v_scale=K,i_scale=K]")
+    p.add_argument("--sample-rate", type=float, default=5000.0, help="COMTRADE: relay rate to resample to, Hz")
+    p.add_argument("--record", action="store_true", help="record the replay to OUT/bag")
+    p.add_argument("--single-process", action="store_true", help="all nodes in this process on one executor")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: out/replay_<time>)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if not args.path.exists():
+        print(f"replay: {args.path}: no such file or directory", file=sys.stderr)
+        return 1
+    if args.path.suffix.lower() == ".cfg" and not args.channel_map:
+        print("replay: a COMTRADE record needs --channel-map va=...,vb=...,vc=...,ia=...,ib=...,ic=...", file=sys.stderr)
+        return 2
+    if not args.rate > 0:
+        print(f"replay: --rate must be > 0, got {args.rate}", file=sys.stderr)
+        return 2
+    out_dir = args.out or Path("out") / f"replay_{_dt.datetime.now():%Y%m%d_%H%M%S}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    claim = None if "ROS_DOMAIN_ID" in os.environ else claim_domain()
+    try:
+        replay = NodeSpec("replay", "iq_relay.nodes.replay", params=dict(
+            path=str(args.path.resolve()), pacing=args.pacing, rate=args.rate, lockstep_consumers=consumers(args),
+            channel_map=args.channel_map, sample_rate_hz=args.sample_rate), ends_run=True)
+        code = run([replay, *consumer_nodes(args, out_dir.resolve())], args.single_process)
+    finally:
+        if claim is not None:
+            claim.release()
+    print(f"replay: files in {out_dir}: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), file=sys.stderr)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
