@@ -1,0 +1,116 @@
+"""A recorded run (MCAP bag) as a COMTRADE record: bus-1 voltages and currents, and the trips as status channels."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from iq_relay.bag import CorruptBagError, decode_message, read_bag
+from iq_relay.stream import PHASE_FIELDS, SampleBatch, batch_from_msg
+
+from ._errors import ComtradeError
+from ._writer import AnalogChannel, StatusChannel, write_comtrade
+
+__all__ = ["BagExport", "export_bag", "trip_status"]
+
+STATION = "IQ Relay Lab"
+MEASUREMENT_POINT = "bus1"  # the merging unit's frame_id: the relays' measurement point (README, Messages)
+_PHASES = ("A", "B", "C", "A", "B", "C")
+_UNITS = ("V", "V", "V", "A", "A", "A")
+_WHOLE_ELEMENT = ""  # the loop key of a Trip that names no loops: it stands for the whole element
+
+
+@dataclass(frozen=True)
+class BagExport:
+    cfg_path: Path
+    dat_path: Path
+    n_samples: int
+    missing_samples: int  # samples between the first and the last batch that no batch in the bag held
+    status_names: tuple[str, ...]
+
+
+def _trip_key(msg: Any) -> str:
+    return " ".join(part for part in (msg.relay_id, msg.element, msg.criterion) if part)
+
+
+def trip_status(trips: Sequence[Any], first_sample: int, n_samples: int) -> dict[str, np.ndarray]:
+    """One bool array per (relay_id, element[, criterion]): set while any loop's trip is asserted.
+
+    An operate=True Trip asserts its loops from its sample on; operate=False
+    resets its loops (all, if it names none) from its sample on. Trips are
+    applied in sample order, in the bag's order within a sample.
+    """
+    status: dict[str, np.ndarray] = {}
+    active: dict[str, set[str]] = {}
+    for msg in sorted(trips, key=lambda m: int(m.sample)):
+        key = _trip_key(msg)
+        loops = set(msg.loops) or {_WHOLE_ELEMENT}
+        on = active.setdefault(key, set())
+        if msg.operate:
+            on |= loops
+        elif _WHOLE_ELEMENT in loops:
+            on.clear()
+        else:
+            on -= loops
+        values = status.setdefault(key, np.zeros(n_samples, dtype=bool))
+        values[max(int(msg.sample) - first_sample, 0):] = bool(on)
+    return status
+
+
+def _stream(batches: list[SampleBatch], where: str) -> tuple[int, np.ndarray, int]:
+    """First sample, the (n, 6) samples (NaN where no batch held one) and the count of missing samples."""
+    batches.sort(key=lambda b: b.first_sample)
+    rates = {b.sample_rate_hz for b in batches}
+    streams = {b.sv_id for b in batches}
+    if len(rates) != 1 or len(streams) != 1:
+        raise ComtradeError(f"{where}: the sampled values change stream or rate (sv_id {sorted(streams)}, "
+                            f"{sorted(rates)} Hz); a COMTRADE record has one rate")
+    first = batches[0].first_sample
+    n = max(b.end_sample for b in batches) - first
+    samples = np.full((n, 6), np.nan)
+    held = np.zeros(n, dtype=bool)
+    for b in batches:
+        rows = slice(b.first_sample - first, b.end_sample - first)
+        samples[rows] = np.column_stack((b.v, b.i))
+        held[rows] = True
+    return first, samples, int(n - held.sum())
+
+
+def export_bag(bag_path: str | os.PathLike[str], out_stem: str | os.PathLike[str], revision: int = 2013,
+               data_format: str = "FLOAT32", *,
+               on_damage: Callable[[CorruptBagError], None] | None = None) -> BagExport:
+    """Write the run in BAG_PATH as OUT_STEM.cfg/.dat.
+
+    Analog: va vb vc (V) and ia ib ic (A) of the bus-1 stream, samples that
+    no batch in the bag held (recorder losses) as missing values. Status: one
+    channel per relay element (and TD21 criterion) from /relays/trips. A
+    damaged bag is read as far as it can be (iq_relay.bag); its errors go to
+    on_damage, or are raised after nothing was written when there is none.
+    """
+    from grid_sim import topics  # imports rclpy.qos: only a bag export needs ROS
+
+    where = str(bag_path)
+    batches: list[SampleBatch] = []
+    trips: list[Any] = []
+    for record in read_bag(bag_path, on_damage=on_damage):
+        if record.topic == topics.SAMPLED_VALUES:
+            batches.append(batch_from_msg(decode_message(record)))
+        elif record.topic == topics.TRIPS:
+            trips.append(decode_message(record))
+    if not batches:
+        raise ComtradeError(f"{where}: no {topics.SAMPLED_VALUES} messages to export")
+    first, samples, missing = _stream(batches, where)
+    status = trip_status(trips, first, samples.shape[0])
+    analog = [AnalogChannel(name, phase, unit, samples[:, k], ccbm=MEASUREMENT_POINT)
+              for k, (name, phase, unit) in enumerate(zip(PHASE_FIELDS, _PHASES, _UNITS))]
+    cfg_path, dat_path = write_comtrade(
+        out_stem, station=STATION, device=batches[0].sv_id, t0_ns=batches[0].stamp_ns,
+        sample_rate_hz=batches[0].sample_rate_hz, analog=analog,
+        status=[StatusChannel(name, values) for name, values in status.items()],
+        revision=revision, data_format=data_format)
+    return BagExport(cfg_path, dat_path, samples.shape[0], missing, tuple(status))
