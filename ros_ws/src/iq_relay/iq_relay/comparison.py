@@ -20,12 +20,12 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
-__all__ = ["CaseInfo", "ComparisonRow", "judge", "element_reach", "write_rows", "format_table",
-           "summarise", "COLUMNS"]
+__all__ = ["CaseInfo", "ComparisonRow", "judge", "element_reach", "write_rows", "csv_record", "row_from_csv",
+           "format_table", "summarise", "COLUMNS"]
 
 # Zone reaches of the elements, per unit of line length (SPEC §1, §4), and zone 2's delay (SPEC §4).
 ZONE1_REACH = 0.8
@@ -103,6 +103,24 @@ def judge(case: CaseInfo, relay: str, element: str, criterion: str, trip_sample:
                          relay, element, criterion, expected, tripped, trip_time_ms, verdict)
 
 
+def csv_record(row: ComparisonRow) -> dict[str, object]:
+    """A row as CSV fields: trip time in ms to 3 decimals (1 µs, finer than a sample), empty when none."""
+    d = asdict(row)
+    d["trip_time_ms"] = "" if row.trip_time_ms is None else f"{row.trip_time_ms:.3f}"
+    return d
+
+
+def row_from_csv(record: Mapping[str, str], case_id: str = "") -> ComparisonRow:
+    """The inverse of csv_record (case_id given apart where a table has no such column); ValueError if malformed."""
+    if record.get("tripped") not in ("True", "False"):
+        raise ValueError(f"tripped must be True or False, got {record.get('tripped')!r}")
+    time_ms = record["trip_time_ms"]
+    return ComparisonRow(record.get("case_id", case_id), record["source"], record["fault_type"], float(record["m_f"]),
+                         float(record["r_f_ohm"]), float(record["inception_deg"]), record["relay"], record["element"],
+                         record["criterion"], record["expected"], record["tripped"] == "True",
+                         float(time_ms) if time_ms else None, record["verdict"])
+
+
 def write_rows(rows: Sequence[ComparisonRow], out_dir: Path, stem: str = "comparison") -> tuple[Path, Path]:
     """Write rows as CSV and JSON (overwriting); returns both paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -111,11 +129,17 @@ def write_rows(rows: Sequence[ComparisonRow], out_dir: Path, stem: str = "compar
         writer = csv.DictWriter(f, fieldnames=COLUMNS)
         writer.writeheader()
         for row in rows:
-            d = asdict(row)
-            d["trip_time_ms"] = "" if row.trip_time_ms is None else f"{row.trip_time_ms:.3f}"
-            writer.writerow(d)
-    json_path.write_text(json.dumps([asdict(r) for r in rows], indent=1) + "\n")
+            writer.writerow(csv_record(row))
+    write_json(json_path, [asdict(r) for r in rows])
     return csv_path, json_path
+
+
+def write_json(path: Path, data: object) -> None:
+    """Write atomically (a reader never sees half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    tmp.replace(path)
 
 
 def format_table(rows: Iterable[ComparisonRow]) -> str:
