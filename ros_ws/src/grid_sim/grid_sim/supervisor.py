@@ -30,6 +30,8 @@ class ProcessSpec:
     env: Mapping[str, str] = field(default_factory=dict)
     # The run ends when every process marked `ends_run` has ended; the others are then stopped.
     ends_run: bool = True
+    # Restart the process when it dies during the run (a relay IED that reboots), instead of ending the run.
+    respawn: bool = False
 
 
 def python_module(name: str, module: str, *args: str, ends_run: bool = True) -> ProcessSpec:
@@ -50,6 +52,7 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
     """Run the processes; with report_cpu, print one JSON line per process with its CPU use at the end."""
     interrupted = False
     cpu: dict[str, float] = {}
+    restarts: dict[str, int] = {}
 
     def on_signal(signum: int, _frame: object) -> None:
         nonlocal interrupted
@@ -66,8 +69,16 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
         enders = [spec.name for spec in specs if spec.ends_run]
         started = time.monotonic()
         polls = 0
+        by_name = {spec.name: spec for spec in specs}
         while not interrupted and any(procs[n].poll() is None for n in enders):
             polls += 1
+            for n, p in list(procs.items()):
+                if by_name[n].respawn and p.poll() is not None:
+                    print(f"supervisor: {n} ended with exit code {p.returncode}; restarting it", file=sys.stderr,
+                          flush=True)
+                    procs[n] = subprocess.Popen(list(by_name[n].argv), env={**os.environ, **by_name[n].env},
+                                                start_new_session=True)
+                    restarts[n] = restarts.get(n, 0) + 1
             if report_cpu and polls % 20 == 0:  # about once a second: the last reading before each ends
                 for n, p in procs.items():
                     used = _cpu_s(p.pid)
@@ -89,6 +100,8 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+    if restarts:
+        print(json.dumps({"supervisor_restarts": restarts}), flush=True)
     codes = {n: p.returncode for n, p in procs.items()}
     bad = {n: c for n, c in codes.items() if c not in (0, EXIT_INTERRUPTED, -signal.SIGTERM)}
     if bad:

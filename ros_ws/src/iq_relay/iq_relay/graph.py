@@ -34,6 +34,7 @@ class NodeSpec:
     args: tuple[str, ...] = ()
     params: dict[str, Any] = field(default_factory=dict)
     ends_run: bool = False  # the run is over when every such node has ended
+    respawn: bool = False  # restarted by the supervisor if it dies during the run
 
     def ros_args(self) -> list[str]:
         out = ["--ros-args", "-r", f"__node:={self.name}"]
@@ -85,7 +86,7 @@ def consumer_nodes(args: argparse.Namespace, out_dir: Path, relays: Sequence[Rel
         # are the lockstep (every batch), in realtime only the start needs them (1 a second is plenty).
         nodes.append(NodeSpec(r.relay_id, "iq_relay.nodes.relay", (r.kind,), params=dict(
             relay_id=r.relay_id, stall_timeout_s=0.1 if realtime else 0.0,
-            progress_every_batches=1000 if realtime else 1, **r.params)))
+            progress_every_batches=1000 if realtime else 1, **r.params), respawn=True))
     nodes.append(NodeSpec("comparison_logger", "iq_relay.nodes.logger", params=dict(
         out_dir=str(out_dir), exit_after_cases=1), ends_run=True))
     if args.record:
@@ -102,7 +103,7 @@ def _run_processes(nodes: Sequence[NodeSpec], report_cpu: bool = False) -> int:
     # The recorder starts first, so that it is subscribed before anything is published.
     ordered = sorted(nodes, key=lambda n: n.module != "iq_relay.nodes.recorder")
     return supervise([ProcessSpec(n.name, [sys.executable, "-m", n.module, *n.args, *n.ros_args()],
-                                  ends_run=n.ends_run) for n in ordered], report_cpu=report_cpu)
+                                  ends_run=n.ends_run, respawn=n.respawn) for n in ordered], report_cpu=report_cpu)
 
 
 def _run_single_process(nodes: Sequence[NodeSpec]) -> int:

@@ -10,6 +10,7 @@ trips.
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Sequence
@@ -22,7 +23,7 @@ from rclpy.node import Node
 from grid_sim import topics
 from grid_sim.runtime import run_nodes
 from iq_msgs.msg import FaultEvent, RelayState, Trip
-from iq_relay.comparison import CaseInfo, ComparisonRow, format_table, judge, write_rows
+from iq_relay.comparison import CaseInfo, ComparisonRow, format_table, judge, write_json, write_rows
 
 __all__ = ["ComparisonLogger", "main"]
 
@@ -40,6 +41,12 @@ class ComparisonLogger(Node):
                         "(learnt from /relays/state too)"))
         self.declare_parameter("exit_after_cases", 1, ParameterDescriptor(
             description="end the node after this many cases (0: run until stopped)"))
+        self.declare_parameter("outage_timeout_s", 0.3, ParameterDescriptor(
+            description="a relay whose RelayState stops for this long while others go on is out of service"))
+        self._outage_timeout_s = float(self.get_parameter("outage_timeout_s").value)
+        self._last_state: dict[str, tuple[float, int]] = {}  # relay: (monotonic s, sample) of its last state
+        self._down: dict[str, int] = {}  # relay: sample of its last state before the outage
+        self.outages: list[dict[str, Any]] = []
         self.out_dir = Path(self.get_parameter("out_dir").value)
         self._exit_after = int(self.get_parameter("exit_after_cases").value)
         self._elements: set[tuple[str, str, str]] = set()
@@ -61,6 +68,7 @@ class ComparisonLogger(Node):
         self.create_subscription(Trip, topics.TEST_TRIPS, self._on_test_trip, topics.EVENTS_QOS)
         self.create_subscription(RelayState, topics.RELAY_STATE, self._on_state, topics.STATE_QOS)
         self.create_timer(0.05, self._close_if_settled)
+        self.create_timer(0.05, self._check_outages)
 
     def _on_event(self, msg: FaultEvent) -> None:
         if msg.event == FaultEvent.EVENT_CASE_START and (self._case is None or msg.case_id != self._case.case_id):
@@ -87,6 +95,24 @@ class ComparisonLogger(Node):
     def _on_state(self, msg: RelayState) -> None:
         for element in msg.elements:
             self._elements.add((msg.relay_id, element, msg.criterion))
+        if msg.relay_id in self._down:
+            outage = {"case_id": self._case.case_id if self._case else "", "relay": msg.relay_id,
+                      "last_sample_before": self._down.pop(msg.relay_id), "first_sample_after": int(msg.sample)}
+            self.outages.append(outage)
+            self.get_logger().warning(f"relay {msg.relay_id} back in service: {outage}")
+            write_json(self.out_dir / "outages.json", self.outages)
+        self._last_state[msg.relay_id] = (time.monotonic(), int(msg.sample))
+
+    def _check_outages(self) -> None:
+        if not self._last_state:
+            return
+        now = time.monotonic()
+        newest = max(t for t, _ in self._last_state.values())
+        for relay, (t, sample) in self._last_state.items():
+            # Out of service: silent while the others still report (not the end of the stream).
+            if relay not in self._down and now - t > self._outage_timeout_s and now - newest < self._outage_timeout_s:
+                self._down[relay] = sample
+                self.get_logger().error(f"relay {relay} out of service: no state since sample {sample}")
 
     def _close_if_settled(self) -> None:
         if self._closing_at is not None and time.monotonic() - self._closing_at > SETTLE_S:
@@ -117,6 +143,11 @@ class ComparisonLogger(Node):
 
     def finish(self) -> None:
         self._close_case()
+        for relay, sample in self._down.items():  # still out at the end
+            self.outages.append({"case_id": "", "relay": relay, "last_sample_before": sample, "first_sample_after": None})
+        if self.outages:
+            write_json(self.out_dir / "outages.json", self.outages)
+            print(json.dumps({"outages": self.outages}), flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,59 @@
+"""Node faults in a paced run: a relay killed mid-run is restarted, re-arms and trips; the logger
+records its outage; the recorder loses nothing."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from iq_relay.bag import decode_message, read_bag
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def pid_of(pattern: str, timeout_s: float = 60.0) -> int:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        out = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
+        if out:
+            return int(out[0])
+        time.sleep(0.1)
+    raise AssertionError(f"no process matching {pattern!r}")
+
+
+def test_killed_relay_is_restarted_rearms_and_trips_and_the_outage_is_logged(tmp_path: Path) -> None:
+    # Realtime pacing (a merging unit does not wait for a dead relay): 8 s of healthy line, then an internal fault.
+    graph = subprocess.Popen([sys.executable, "-m", "iq_relay.graph", "--pacing", "realtime", "--source", "SG",
+                              "--mf", "0.5", "--rf", "0", "--prefault", "8", "--duration", "9", "--open-loop",
+                              "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env={**os.environ})
+    try:
+        # Wait until the stream runs (the recorder has written its first chunk), then kill one relay hard.
+        deadline = time.monotonic() + 60
+        while not list((tmp_path / "bag").glob("*.mcap")) or next((tmp_path / "bag").glob("*.mcap")).stat().st_size < 50_000:
+            assert time.monotonic() < deadline and graph.poll() is None, "the graph did not start streaming"
+            time.sleep(0.1)
+        time.sleep(1.0)
+        os.kill(pid_of("__node:=td21_time"), signal.SIGKILL)
+        out, err = graph.communicate(timeout=120)
+    finally:
+        if graph.poll() is None:
+            graph.kill()
+    Path("/tmp/node_faults_err.log").write_text(err)
+    assert graph.returncode == 0, err[-3000:]
+    assert "td21_time ended with exit code -9; restarting it" in err
+    rows = {(r["relay"], r["element"]): r for r in json.loads((tmp_path / "comparison.json").read_text())}
+    assert rows[("td21_time", "td21.zone1")]["verdict"] == "correct trip"  # re-armed before the fault
+    outages = json.loads((tmp_path / "outages.json").read_text())
+    assert [o["relay"] for o in outages] == ["td21_time"]
+    assert outages[0]["first_sample_after"] > outages[0]["last_sample_before"]
+    # The recorder was not affected: every batch, no gap.
+    firsts = [decode_message(r).first_sample for r in read_bag(tmp_path / "bag") if r.topic == "/bus1/sampled_values"]
+    assert firsts == list(range(0, 9 * 5000, 5))
