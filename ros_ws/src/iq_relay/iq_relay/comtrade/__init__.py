@@ -4,7 +4,7 @@
                    sample_rate_hz=5000.0, analog=[AnalogChannel("va", "A", "V", va), ...],
                    status=[StatusChannel("td21 trip", trip)], revision=2013, data_format="FLOAT32")
     record = read_comtrade("fault.cfg", on_damage=print)     # any writer's record, any rate
-    cmap = ChannelMap.parse("va=SBUS A V-node,...,ic=SBUS C 25 C I-branch")
+    cmap = parse_channel_map("va=SBUS A V-node,...,ic=SBUS C 25 C I-branch")
     for batch in record_batches(resample(record, 4800.0), cmap, batch_size=5):
         relay.feed(batch)
 
@@ -35,7 +35,7 @@ from ._dat import RAW_MAX
 from ._errors import ComtradeError, TruncatedComtradeError
 from ._export import BagExport, export_bag, trip_status
 from ._reader import Record, normalize_name, read_comtrade, resample
-from ._stream import COMTRADE_SV_ID, ChannelMap, comtrade_batches, record_batches
+from ._stream import COMTRADE_SV_ID, ChannelMap, comtrade_batches, parse_channel_map, record_batches
 from ._writer import AnalogChannel, StatusChannel, write_comtrade
 
 __all__ = [
@@ -43,6 +43,6 @@ __all__ = [
     "REVISIONS", "DATA_FORMATS", "RAW_MAX", "AnalogInfo", "StatusInfo", "Config",
     "AnalogChannel", "StatusChannel", "write_comtrade",
     "Record", "read_comtrade", "resample", "normalize_name",
-    "ChannelMap", "record_batches", "comtrade_batches", "COMTRADE_SV_ID",
+    "ChannelMap", "parse_channel_map", "record_batches", "comtrade_batches", "COMTRADE_SV_ID",
     "BagExport", "export_bag", "trip_status",
 ]

@@ -1,7 +1,7 @@
 """A record as a relay stream: channel map, and SampleBatch objects like a merging unit's.
 
-    cmap = ChannelMap.parse("va=SBUS A V-node,vb=SBUS B V-node,vc=SBUS C V-node,"
-                            "ia=SBUS A 25 A I-branch,ib=SBUS B 25 B I-branch,ic=SBUS C 25 C I-branch")
+    cmap = parse_channel_map("va=SBUS A V-node,vb=SBUS B V-node,vc=SBUS C V-node,"
+                             "ia=SBUS A 25 A I-branch,ib=SBUS B 25 B I-branch,ic=SBUS C 25 C I-branch")
     for batch in comtrade_batches("fault.cfg", cmap, target_fs_hz=4800.0, batch_size=5):
         channel.feed(batch)
 """
@@ -19,7 +19,7 @@ from iq_relay.stream import PHASE_FIELDS, SampleBatch
 from ._errors import ComtradeError, TruncatedComtradeError
 from ._reader import Record, read_comtrade, resample
 
-__all__ = ["ChannelMap", "record_batches", "comtrade_batches", "COMTRADE_SV_ID"]
+__all__ = ["ChannelMap", "parse_channel_map", "record_batches", "comtrade_batches", "COMTRADE_SV_ID"]
 
 COMTRADE_SV_ID = "COMTRADE"  # the sv_id of a stream made from a record (a record has no merging unit)
 _SCALES = ("v_scale", "i_scale")
@@ -38,37 +38,37 @@ class ChannelMap:
     v_scale: float = 1.0
     i_scale: float = 1.0
 
-    @classmethod
-    def parse(cls, text: str) -> ChannelMap:
-        """From "va=NAME,vb=NAME,...,ic=NAME[,v_scale=X][,i_scale=X]" (ch_id has no commas, clause 7.3)."""
-        known = {f.name for f in fields(cls)}
-        values: dict[str, str] = {}
-        for item in filter(str.strip, text.split(",")):
-            key, sep, value = item.partition("=")
-            key = key.strip().lower()
-            if not sep or key not in known:
-                raise ComtradeError(f"channel map item {item.strip()!r}: expected KEY=VALUE with KEY one of "
-                                    f"{', '.join(sorted(known))}")
-            if key in values:
-                raise ComtradeError(f"channel map gives {key} twice")
-            values[key] = value.strip()
-        absent = [name for name in PHASE_FIELDS if not values.get(name)]
-        if absent:
-            raise ComtradeError(f"channel map lacks {', '.join(absent)}; every one of {', '.join(PHASE_FIELDS)} "
-                                "needs a channel")
-        scales: dict[str, float] = {}
-        for key in _SCALES:
-            if key in values:
-                try:
-                    scales[key] = float(values[key])
-                except ValueError:
-                    raise ComtradeError(f"channel map {key}={values[key]!r} is not a number") from None
-        return cls(**{name: values[name] for name in PHASE_FIELDS}, **scales)
-
     def columns(self, record: Record) -> tuple[np.ndarray, np.ndarray]:
         """The mapped (n, 3) voltages (V) and currents (A) of a record."""
         index = [record.analog_index(getattr(self, name)) for name in PHASE_FIELDS]
         return record.analog[:, index[:3]] * self.v_scale, record.analog[:, index[3:]] * self.i_scale
+
+
+def parse_channel_map(text: str) -> ChannelMap:
+    """From "va=NAME,vb=NAME,...,ic=NAME[,v_scale=X][,i_scale=X]" (ch_id has no commas, clause 7.3)."""
+    known = {f.name for f in fields(ChannelMap)}
+    values: dict[str, str] = {}
+    for item in filter(str.strip, text.split(",")):
+        key, sep, value = item.partition("=")
+        key = key.strip().lower()
+        if not sep or key not in known:
+            raise ComtradeError(f"channel map item {item.strip()!r}: expected KEY=VALUE with KEY one of "
+                                f"{', '.join(sorted(known))}")
+        if key in values:
+            raise ComtradeError(f"channel map gives {key} twice")
+        values[key] = value.strip()
+    absent = [name for name in PHASE_FIELDS if not values.get(name)]
+    if absent:
+        raise ComtradeError(f"channel map lacks {', '.join(absent)}; every one of {', '.join(PHASE_FIELDS)} "
+                            "needs a channel")
+    scales: dict[str, float] = {}
+    for key in _SCALES:
+        if key in values:
+            try:
+                scales[key] = float(values[key])
+            except ValueError:
+                raise ComtradeError(f"channel map {key}={values[key]!r} is not a number") from None
+    return ChannelMap(**{name: values[name] for name in PHASE_FIELDS}, **scales)
 
 
 def record_batches(record: Record, channel_map: ChannelMap, batch_size: int, *,

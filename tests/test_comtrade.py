@@ -1,0 +1,594 @@
+"""iq_relay.comtrade: C37.111 round trips, the `comtrade` package as independent reader, a third-party ATP
+record replayed through both relays, damaged files, bag export and the command line."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+from datetime import datetime, timezone
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import comtrade as comtrade_pkg
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+
+from grid_sim import topics
+from grid_sim.emt import Scenario, simulate
+from grid_sim.timebase import sample_stamp_ns, split_ns
+from iq_msgs.msg import SampledValues, Trip
+from iq_relay.bag import BagWriter, header_stamp_ns, offered_qos_yaml
+from iq_relay.channel import RelayChannel
+from iq_relay.comtrade import (DATA_FORMATS, AnalogChannel, ChannelMap, ComtradeError, Record, StatusChannel,
+                               TruncatedComtradeError, comtrade_batches, export_bag, parse_channel_map,
+                               read_comtrade, record_batches, resample, write_comtrade)
+from iq_relay.comtrade.__main__ import main as cli
+from iq_relay.core import MODE_ARMED, QuadSettings, TD21Settings
+from iq_relay.guard import Verdict
+from iq_relay.stream import SampleBatch
+
+ROOT = Path(__file__).resolve().parents[1]
+EPOCH_NS = 1_765_000_000_123_456_789  # sub-µs part on purpose: the cfg keeps µs (clause 7.4.7)
+FS_HZ = 5000.0
+BATCH = 5  # 1 ms at 5 kHz, as the merging unit publishes
+COMBINATIONS = [(rev, fmt) for rev in (1999, 2013) for fmt in DATA_FORMATS[rev]]
+PHASES = ("va", "vb", "vc", "ia", "ib", "ic")
+
+ATP_CFG = ROOT.parent / "shared" / "data" / "comtrade" / "oedisi_ieee123" / "f3_43abc675run.cfg"
+# Exact names in the record's cfg, written here as a user would type them (single spaces, any case).
+ATP_MAP = ("va=SBUS A V-node,vb=SBUS B V-node,vc=SBUS C V-node,"
+           "ia=sbus a 25 a i-branch,ib=SBUS B 25 B I-branch,ic=SBUS C 25 C I-branch")
+
+
+# --- round trip ---------------------------------------------------------------------------------------------
+
+def _signals(n: int = 2000) -> tuple[list[AnalogChannel], list[StatusChannel]]:
+    t = np.arange(n) / FS_HZ
+    rng = np.random.default_rng(7)
+    va = 179_629.0 * np.sin(2 * np.pi * 50.0 * t) + rng.normal(0.0, 50.0, n)
+    ia = -412.5 + 1130.0 * np.sin(2 * np.pi * 50.0 * t - 1.2) * np.exp(-t / 0.02)  # offset, decaying
+    flat = np.full(n, 3.25)  # a constant channel: a must still be > 0 and b the value itself
+    ia[n // 3] = np.nan  # a missing sample
+    trip = (t >= 0.1234) & (t < 0.3)
+    analog = [AnalogChannel("va", "A", "V", va), AnalogChannel("ia", "A", "A", ia, ccbm="bus1"),
+              AnalogChannel("flat", "", "kV", flat)]
+    return analog, [StatusChannel("td21_k1 td21.zone1 time", trip), StatusChannel("spare", np.zeros(n, bool))]
+
+
+def _bound(record: Record, k: int, values: np.ndarray) -> np.ndarray:
+    """The format's resolution: half an LSB (a/2) for integers, half a float32 ulp for FLOAT32."""
+    info = record.config.analog[k]
+    if record.config.data_format == "FLOAT32":
+        return np.abs(values) * 2.0**-24
+    return np.full(values.shape, info.a / 2 * (1 + 1e-9))  # 1e-9: the float64 evaluation of a·raw + b
+
+
+@pytest.mark.parametrize(("revision", "data_format"), COMBINATIONS)
+def test_round_trip_is_within_the_format_resolution(tmp_path: Path, revision: int, data_format: str) -> None:
+    analog, status = _signals()
+    cfg, dat = write_comtrade(tmp_path / "run", station="IQ Relay Lab", device="MU01", t0_ns=EPOCH_NS,
+                              sample_rate_hz=FS_HZ, analog=analog, status=status, revision=revision,
+                              data_format=data_format)
+    assert (cfg.name, dat.name) == ("run.cfg", "run.dat")
+    record = read_comtrade(cfg)
+    assert record.complete and record.n_samples == 2000 and record.sample_rate_hz == FS_HZ
+    assert record.config.revision == revision and record.config.data_format == data_format
+    assert record.analog_names == ("va", "ia", "flat") and record.status_names == tuple(s.name for s in status)
+    assert [(c.phase, c.unit, c.ccbm) for c in record.config.analog] == [("A", "V", ""), ("A", "A", "bus1"),
+                                                                       ("", "kV", "")]
+    assert abs(record.start_ns - EPOCH_NS) <= 500  # written to the µs
+    for k, channel in enumerate(analog):
+        written, read = channel.values, record.analog[:, k]
+        assert np.array_equal(np.isnan(read), np.isnan(written))
+        ok = ~np.isnan(written)
+        assert np.all(np.abs(read[ok] - written[ok]) <= _bound(record, k, written[ok]))
+    assert record.analog[:, 2].tolist() == [3.25] * 2000  # b is the constant itself, exactly
+    assert np.array_equal(record.status, np.column_stack([s.values for s in status]))
+    if data_format != "FLOAT32":
+        # The scaling uses the whole raw range, so the bound is as small as the format allows.
+        a_va = record.config.analog[0].a
+        span = np.nanmax(analog[0].values) - np.nanmin(analog[0].values)
+        assert a_va == pytest.approx(span / (2 * {"ASCII": 99_998, "BINARY": 32_767}.get(data_format, 2**31 - 1)))
+
+
+def test_2013_cfg_has_the_time_code_and_time_quality_lines(tmp_path: Path) -> None:
+    analog, status = _signals(10)
+    cfg, _ = write_comtrade(tmp_path / "r", station="S", device="D", t0_ns=EPOCH_NS, sample_rate_hz=FS_HZ,
+                            analog=analog, status=status, revision=2013, data_format="BINARY32")
+    lines = cfg.read_bytes().split(b"\r\n")
+    assert lines[0] == b"S,D,2013"
+    # Start and trigger in UTC to the µs, ft, timemult, time_code,local_code (UTC), tmq_code,leapsec.
+    tail = [line for line in lines if line][-6:]
+    assert tail == [b"06/12/2025,05:46:40.123457", b"06/12/2025,05:46:40.123457", b"BINARY32", b"1", b"0,0",
+                    b"0,0"]
+
+
+def test_a_time_code_shifts_the_file_times_to_utc(tmp_path: Path) -> None:
+    analog, _ = _signals(10)
+    cfg, _ = write_comtrade(tmp_path / "r", station="S", device="D", t0_ns=EPOCH_NS, sample_rate_hz=FS_HZ,
+                            analog=analog, revision=2013, data_format="ASCII")
+    text = cfg.read_bytes().replace(b"05:46:40.123457", b"11:16:40.123457")  # the station's clock: UTC+5:30
+    cfg.write_bytes(text.replace(b"\r\n0,0\r\n0,0", b"\r\n+5h30,x\r\n0,0"))
+    assert read_comtrade(cfg).start_ns == (EPOCH_NS + 500) // 1000 * 1000
+
+
+@pytest.mark.parametrize(("revision", "data_format"), COMBINATIONS)
+def test_the_comtrade_package_reads_every_export(tmp_path: Path, revision: int, data_format: str) -> None:
+    analog, status = _signals()
+    analog = [AnalogChannel(c.name, c.phase, c.unit, np.nan_to_num(c.values), c.ccbm) for c in analog]
+    cfg, _ = write_comtrade(tmp_path / "run", station="IQ Relay Lab", device="MU01", t0_ns=EPOCH_NS,
+                            sample_rate_hz=FS_HZ, analog=analog, status=status, revision=revision,
+                            data_format=data_format)
+    theirs = comtrade_pkg.load(str(cfg))
+    ours = read_comtrade(cfg)
+    assert theirs.rev_year == str(revision) and theirs.cfg.ft == data_format
+    assert (theirs.station_name, theirs.rec_dev_id) == ("IQ Relay Lab", "MU01")
+    assert theirs.analog_channel_ids == ["va", "ia", "flat"]
+    assert theirs.status_channel_ids == [s.name for s in status]
+    assert [c.uu for c in theirs.cfg.analog_channels] == ["V", "A", "kV"]
+    assert theirs.cfg.sample_rates == [[FS_HZ, 2000]] and theirs.total_samples == 2000
+    assert theirs.frequency == 50.0
+    assert theirs.start_timestamp == datetime(2025, 12, 6, 5, 46, 40, 123457)
+    for k in range(3):
+        # The package hands values over as float32: equal to ours within its half ulp.
+        got = np.asarray(theirs.analog[k], dtype=np.float64)
+        assert np.all(np.abs(got - ours.analog[:, k]) <= np.abs(ours.analog[:, k]) * 2.0**-24 + 1e-30)
+    for k, s in enumerate(status):
+        assert np.array_equal(np.asarray(theirs.status[k], dtype=bool), s.values)
+
+
+def test_writer_refuses_what_the_format_cannot_hold(tmp_path: Path) -> None:
+    ok = [AnalogChannel("va", "A", "V", np.zeros(3))]
+    with pytest.raises(ComtradeError, match="not part of revision 1999"):
+        write_comtrade(tmp_path / "r", station="S", device="D", t0_ns=0, sample_rate_hz=FS_HZ, analog=ok,
+                       revision=1999, data_format="FLOAT32")
+    with pytest.raises(ComtradeError, match="without commas"):
+        write_comtrade(tmp_path / "r", station="S", device="D", t0_ns=0, sample_rate_hz=FS_HZ,
+                       analog=[AnalogChannel("va,b", "A", "V", np.zeros(3))])
+    with pytest.raises(ComtradeError, match="differ in length"):
+        write_comtrade(tmp_path / "r", station="S", device="D", t0_ns=0, sample_rate_hz=FS_HZ, analog=ok,
+                       status=[StatusChannel("t", np.zeros(4, bool))])
+    with pytest.raises(ComtradeError, match="revision 1991"):
+        write_comtrade(tmp_path / "r", station="S", device="D", t0_ns=0, sample_rate_hz=FS_HZ, analog=ok,
+                       revision=1991)
+
+
+# --- damaged and malformed files ----------------------------------------------------------------------------
+
+def _written(tmp_path: Path, revision: int, data_format: str) -> tuple[Path, Path, Record]:
+    analog, status = _signals(100)
+    cfg, dat = write_comtrade(tmp_path / "r", station="S", device="D", t0_ns=EPOCH_NS, sample_rate_hz=FS_HZ,
+                              analog=analog, status=status, revision=revision, data_format=data_format)
+    return cfg, dat, read_comtrade(cfg)
+
+
+@pytest.mark.parametrize(("revision", "data_format"), [(1999, "BINARY"), (2013, "FLOAT32"), (1999, "ASCII")])
+def test_a_dat_cut_mid_sample_gives_the_whole_samples_and_says_so(tmp_path: Path, revision: int,
+                                                                  data_format: str) -> None:
+    cfg, dat, whole = _written(tmp_path, revision, data_format)
+    data = dat.read_bytes()
+    if data_format == "ASCII":
+        cut = data.index(b"\r\n", data.index(b"\r\n61,") + 2) - 3  # inside line 61's values
+    else:
+        cut = 60 * (len(data) // 100) + 5  # 60 whole samples and 5 bytes of the next
+    dat.write_bytes(data[:cut])
+    with pytest.raises(TruncatedComtradeError, match="60 of 100 samples read"):
+        read_comtrade(cfg)
+    seen: list[TruncatedComtradeError] = []
+    record = read_comtrade(cfg, on_damage=seen.append)
+    (problem,) = seen
+    assert record.damage is problem and not record.complete
+    assert (problem.samples_read, problem.samples_expected) == (60, 100) and problem.path == dat
+    assert record.n_samples == 60
+    assert np.array_equal(record.analog, whole.analog[:60], equal_nan=True)
+    assert np.array_equal(record.status, whole.status[:60])
+
+
+def test_a_dat_with_fewer_samples_than_the_cfg_announces(tmp_path: Path) -> None:
+    cfg, dat, whole = _written(tmp_path, 2013, "BINARY32")
+    dat.write_bytes(dat.read_bytes()[:40 * (dat.stat().st_size // 100)])
+    record = read_comtrade(cfg, on_damage=lambda problem: None)
+    assert record.n_samples == 40 and "40 whole samples" in str(record.damage)
+    assert np.array_equal(record.analog, whole.analog[:40], equal_nan=True)
+
+
+def _replace_line(cfg: Path, index: int, text: str) -> None:
+    lines = cfg.read_bytes().decode("ascii").split("\r\n")
+    lines[index] = text
+    cfg.write_bytes("\r\n".join(lines).encode("ascii"))
+
+
+@pytest.mark.parametrize(("index", "text", "message"), [
+    (0, "S,D,1991", "revision '1991' is not read"),
+    (1, "6,3A,2D", "line 2: 6 channels announced but 3A \\+ 2D given"),
+    (2, "1,va,A,,V,x1.5,0,0,-1,1,1,1,P", "line 3: a 'x1.5' is not a number"),
+    (7, "fifty", "line 8: line frequency 'fifty' is not a number"),
+    (8, "2", "line 9: 2 sampling rates"),
+    (9, "5000,many", "line 10: endsamp 'many' is not an integer"),
+    (10, "31/02/2025,00:00:00.000000", "line 11: '31/02/2025,00:00:00.000000': day is out of range"),
+    (12, "BINARY64", "line 13: data file type 'BINARY64'"),
+])
+def test_a_malformed_cfg_names_the_line(tmp_path: Path, index: int, text: str, message: str) -> None:
+    cfg, _, _ = _written(tmp_path, 1999, "BINARY")
+    _replace_line(cfg, index, text)
+    with pytest.raises(ComtradeError, match=message):
+        read_comtrade(cfg)
+
+
+def test_a_cfg_cut_short_or_a_bad_path(tmp_path: Path) -> None:
+    cfg, dat, _ = _written(tmp_path, 1999, "BINARY")
+    text = cfg.read_bytes()
+    cfg.write_bytes(text[:text.index(b"50\r\n1\r\n")])
+    with pytest.raises(ComtradeError, match="ends after line 7; expected the line frequency"):
+        read_comtrade(cfg)
+    with pytest.raises(ComtradeError, match="no such COMTRADE .cfg file"):
+        read_comtrade(tmp_path / "nothing.cfg")
+    cfg.write_bytes(text)
+    dat.unlink()
+    with pytest.raises(ComtradeError, match="no data file r.dat"):
+        read_comtrade(cfg)
+
+
+# --- the third-party ATP record -----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def atp() -> Record:
+    return read_comtrade(ATP_CFG)
+
+
+def test_the_atp_record_reads_as_its_readme_says(atp: Record) -> None:
+    cfg = atp.config
+    assert (cfg.revision, cfg.data_format, cfg.sample_rate_hz, atp.n_samples) == (2013, "FLOAT32", 1e5, 40001)
+    assert len(cfg.analog) == 15 and not cfg.status
+    assert atp.analog_names[:6] == ("SBUS A          V-node", "SBUS B          V-node", "SBUS C          V-node",
+                                    "SBUS A 25   A I-branch", "SBUS B 25   B I-branch", "SBUS C 25   C I-branch")
+    assert atp.start_ns == int(datetime(2023, 4, 9, 21, 53, 36, tzinfo=timezone.utc).timestamp()) * 10**9
+    theirs = comtrade_pkg.load(str(ATP_CFG))
+    for k in range(15):  # float32 in the file: both readers give the same float32 values
+        assert np.array_equal(np.asarray(theirs.analog[k], dtype=np.float64), atp.analog[:, k])
+
+
+def test_channel_map_matches_names_without_padding_or_case(atp: Record) -> None:
+    cmap = parse_channel_map(ATP_MAP + ",v_scale=1,i_scale=1")
+    v, i = cmap.columns(atp)
+    assert np.array_equal(v, atp.analog[:, :3]) and np.array_equal(i, atp.analog[:, 3:6])
+    with pytest.raises(ComtradeError, match="no analog channel named 'SBUS D V-node'; the record has"):
+        parse_channel_map(ATP_MAP.replace("SBUS C V-node", "SBUS D V-node")).columns(atp)
+    with pytest.raises(ComtradeError, match="lacks ic"):
+        parse_channel_map(ATP_MAP.rsplit(",", 1)[0])
+    with pytest.raises(ComtradeError, match="item 'iz=x': expected KEY=VALUE"):
+        parse_channel_map(ATP_MAP + ",iz=x")
+    with pytest.raises(ComtradeError, match="v_scale='kV' is not a number"):
+        parse_channel_map(ATP_MAP + ",v_scale=kV")
+    assert parse_channel_map(ATP_MAP + ",v_scale=1000").v_scale == 1000.0
+
+
+def _inception_s(record: Record) -> float:
+    """First instant the record's own fault-branch current (FAULTA) exceeds 1 A: ATP's switch closing."""
+    fault = record.analog[:, record.analog_index("FAULTA I-branch")]
+    return float(np.argmax(np.abs(fault) > 1.0) / record.sample_rate_hz)
+
+
+def _fundamental(x: np.ndarray, fs_hz: float, f_hz: float, t0_s: float, cycles: int = 6) -> complex:
+    n = round(fs_hz / f_hz * cycles)
+    k0 = round(t0_s * fs_hz)
+    return complex(2.0 / n * np.sum(x[k0:k0 + n] * np.exp(-2j * np.pi * f_hz * np.arange(n) / fs_hz)))
+
+
+ATP_F_HZ = 60.0  # see test_the_atp_record_is_60_hz
+
+
+def test_the_atp_record_is_60_hz(atp: Record) -> None:
+    """The cfg says lf = 50 (GTPPLOT's default), but the IEEE 123-bus feeder is a 60 Hz system and the
+    pre-fault zero crossings of va say so too: the relays are set for 60 Hz."""
+    va = atp.analog[:round(0.15 * atp.sample_rate_hz), 0]
+    rising = np.flatnonzero((va[:-1] < 0) & (va[1:] >= 0))
+    assert atp.config.f_hz == 50.0
+    assert atp.sample_rate_hz / np.mean(np.diff(rising)) == pytest.approx(ATP_F_HZ, abs=0.05)
+
+
+@pytest.mark.parametrize("target_fs_hz", [5000.0, 4800.0])
+def test_resampling_the_atp_record(atp: Record, target_fs_hz: float) -> None:
+    out = resample(atp, target_fs_hz)
+    up, down = {5000.0: (1, 20), 4800.0: (6, 125)}[target_fs_hz]  # exact ratios of 100 kHz
+    assert out.n_samples == math.ceil(atp.n_samples * up / down) and out.sample_rate_hz == target_fs_hz
+    assert out.start_ns == atp.start_ns
+    # Common instants: output k lies on input k·down/up when that is whole.
+    k = np.arange(out.n_samples)
+    k = k[(k * down) % up == 0]
+    src = k * down // up
+    t_s = src / atp.sample_rate_hz
+    peak = np.abs(atp.analog[:, :6]).max(axis=0)
+    err = np.abs(out.analog[k, :6] - atp.analog[src, :6]) / peak
+    inception = _inception_s(atp)
+    # The filter's half-length (10 samples of the output) sees the zero padding of the ends, and the
+    # content above the new Nyquist frequency that the anti-aliasing removes sits in the first
+    # milliseconds of the fault and in the inverter ripple on the voltages.
+    # The filter is zero-phase: what it takes out of the fault's first milliseconds spreads over its
+    # half-length on both sides of the inception.
+    half_s = 10 / target_fs_hz
+    interior = (t_s > 0.003) & (t_s < t_s[-1] - 0.003)
+    steady = interior & ((t_s < inception - half_s) | (t_s > inception + 0.005))
+    assert err[steady].max() < 0.01
+    assert err[interior].max() < 0.05
+    for t0_s in (0.05, 0.30):  # pre-fault and fault steady state: the fundamental is kept
+        for c in range(6):
+            ratio = (_fundamental(out.analog[:, c], target_fs_hz, ATP_F_HZ, t0_s)
+                     / _fundamental(atp.analog[:, c], atp.sample_rate_hz, ATP_F_HZ, t0_s))
+            assert abs(ratio - 1) < 1e-3
+
+
+def test_resampling_removes_what_would_alias(tmp_path: Path) -> None:
+    """A 3.5 kHz tone at 100 kHz would alias to 1.5 kHz at 5 kHz: the anti-aliasing filter stops it."""
+    n = 20_000
+    t = np.arange(n) / 1e5
+    tones = np.column_stack([np.sin(2 * np.pi * 3500.0 * t), np.sin(2 * np.pi * 600.0 * t)])
+    cfg, _ = write_comtrade(tmp_path / "tone", station="S", device="D", t0_ns=0, sample_rate_hz=1e5,
+                            analog=[AnalogChannel("hf", "", "V", tones[:, 0]), AnalogChannel("lf", "", "V",
+                                                                                             tones[:, 1])],
+                            revision=2013, data_format="FLOAT32")
+    out = resample(read_comtrade(cfg), 5000.0)
+    middle = slice(100, out.n_samples - 100)
+    assert np.abs(out.analog[middle, 0]).max() < 0.01  # > 40 dB down
+    lf = np.sin(2 * np.pi * 600.0 * np.arange(out.n_samples) / 5000.0)
+    assert np.abs(out.analog[middle, 1] - lf[middle]).max() < 1e-3  # the passband is kept
+
+
+# Relay settings for the record's feeder (IEEE 123-bus, 4.16 kV, 60 Hz). The feeder from SBUS to the fault
+# is not one uniform line and its README does not say where the fault is, so the relays protect an
+# explicit, plausible section: 2.0 km of the feeder's overhead configuration 1 (IEEE 123-bus line data,
+# phase impedance matrix in Ω/mile, Zaa 0.4576+j1.0780, Zbb 0.4666+j1.0482, Zcc 0.4615+j1.0651,
+# Zab 0.1560+j0.5017, Zac 0.1535+j0.3849, Zbc 0.1580+j0.4236), sequence impedances of the transposed line:
+# Z1 = Zs − Zm = 0.3061+j0.6271 Ω/mile, Z0 = Zs + 2 Zm = 0.7736+j1.9372 Ω/mile.
+_MILE_KM = 1.609344
+_Z1_OHM_PER_KM = complex(0.3061, 0.6271) / _MILE_KM
+_Z0_OHM_PER_KM = complex(0.7736, 1.9372) / _MILE_KM
+ATP_LINE_KM = 2.0
+ATP_V_LL_V = 4160.0  # the feeder's nominal voltage
+ATP_S_VA = 5e6  # the IEEE 123-bus substation transformer rating: the relays' nominal power
+ATP_FS_HZ = 4800.0  # 80 samples a 60 Hz cycle (5 kHz is no whole number of samples a cycle)
+
+
+def _atp_line() -> SimpleNamespace:
+    w = 2 * math.pi * ATP_F_HZ
+    z1, z0 = _Z1_OHM_PER_KM * ATP_LINE_KM, _Z0_OHM_PER_KM * ATP_LINE_KM
+    return SimpleNamespace(r1_ohm=z1.real, l1_h=z1.imag / w, r0_ohm=z0.real, l0_h=z0.imag / w)
+
+
+def atp_settings(kind: str) -> dict[str, Any]:
+    """Flat settings: line data above; pickups, E_th and I_min by the cores' rules at 4.16 kV, 5 MVA."""
+    line = _atp_line()
+    values: dict[str, Any] = {**vars(line), "f_hz": ATP_F_HZ}
+    nominal = dict(f_hz=ATP_F_HZ, v_nominal_ll_v=ATP_V_LL_V, s_nominal_va=ATP_S_VA)
+    if kind == "td21":
+        s = TD21Settings.from_line(line, ATP_FS_HZ, **nominal)
+        return {**values, "dv_pickup_v": s.dv_pickup_v, "di_pickup_a": s.di_pickup_a,
+                "e_threshold_vs": s.e_threshold_vs}
+    values["i_min_a"] = QuadSettings.from_line(line, ATP_FS_HZ, **nominal).i_min_a
+    # Zones by the rules of core/_settings.py, scaled to the feeder: right blinders below the load-
+    # encroachment limit 0.8·V²/S = 2.77 Ω (1.5 Ω zone 1, 2.0 Ω zone 2); left blinder 20 % of the
+    # section's X1 (0.156 Ω), rounded up to 0.2 Ω; no tilt: a radial feeder has no remote infeed.
+    for zone, reach, r_ohm, delay_s in (("zone1", 0.8, 1.5, 0.010), ("zone2", 1.2, 2.0, 0.300)):
+        values.update({f"{zone}.reach": reach, f"{zone}.tilt_deg": 0.0, f"{zone}.r_lg_ohm": r_ohm,
+                       f"{zone}.r_ll_ohm": r_ohm, f"{zone}.r_left_ohm": 0.2, f"{zone}.delay_s": delay_s})
+    return values
+
+
+Decisions = list[tuple[str, int, tuple[str, ...], bool]]
+
+
+def _feed(channel: RelayChannel, batches: Any) -> tuple[Decisions, list[Any], int]:
+    """Decisions, element outputs, and the first sample after the guard's last block (the arming)."""
+    decisions: Decisions = []
+    outputs, armed_from = [], 0
+    for batch in batches:
+        out = channel.feed(batch)
+        assert out.guard.verdict is Verdict.PROCESS and out.element_output is not None, out.guard.reason
+        if out.guard.blocked:
+            armed_from = batch.end_sample
+        outputs.append(out.element_output)
+        decisions += [(d.event.element, d.sample, d.event.loops, d.event.operate) for d in out.decisions]
+    return decisions, outputs, armed_from
+
+
+@pytest.mark.parametrize("kind", ["td21", "quad"])
+def test_both_relays_run_on_the_atp_record(atp: Record, kind: str) -> None:
+    cmap = parse_channel_map(ATP_MAP)
+    channel = RelayChannel(kind, atp_settings(kind), fs_hz=ATP_FS_HZ)
+    batches = list(comtrade_batches(ATP_CFG, cmap, ATP_FS_HZ, batch_size=4))  # 4 samples: the 1.2 kHz MU rate
+    assert batches[0].stamp_ns == atp.start_ns and batches[-1].end_sample == math.ceil(40001 * 6 / 125)
+    decisions, outputs, armed_from = _feed(channel, batches)
+    inception = round(_inception_s(atp) * ATP_FS_HZ)
+    settings = channel.settings
+    arm = settings.frontend.arm_samples if kind == "td21" else settings.arm_samples
+    assert armed_from <= arm < inception  # armed well before the fault (0.157 s)
+    if kind == "td21":
+        mode = np.concatenate([o.mode for o in outputs])
+        # ATP's start-up is not steady: the feeder current moves by up to 250 A in two cycles until
+        # ~0.1 s (PV inverters ramping), above the 98 A pickup, so the detector opens a window at 0.044 s
+        # that expires without a trip; the element re-arms on quiet data (0.137 s) and is armed at the fault.
+        assert mode[inception - 1] == MODE_ARMED
+        assert (mode[round(0.14 * ATP_FS_HZ):inception] == MODE_ARMED).all()
+    else:
+        # No loop inside either zone before the fault (some loops are below the 10 % current
+        # supervision at times: the feeder's pre-fault load is unbalanced and light, 130–230 A).
+        pickup = np.concatenate([o.pickup["zone1"] | o.pickup["zone2"] for o in outputs])
+        assert not pickup[:inception].any()
+    assert all(sample >= inception for _, sample, _, _ in decisions)  # nothing before the fault
+    # Does it trip? The record's own fault-time positive-sequence impedance at SBUS says where the fault is:
+    v1, i1 = (sum(_fundamental(atp.analog[:, c + base], atp.sample_rate_hz, ATP_F_HZ, 0.30)
+                  * np.exp(2j * np.pi / 3 * c) for c in range(3)) for base in (0, 3))
+    z_fault = v1 / i1
+    x_reach = 0.8 * (_Z1_OHM_PER_KM * ATP_LINE_KM).imag
+    assert 0 < z_fault.imag < 0.8 * x_reach and 0 < z_fault.real < 1.5  # 0.21+j0.47 Ω: inside zone 1
+    operated = {(element, loop) for element, _, loops, operate in decisions if operate for loop in loops}
+    element = "td21.zone1" if kind == "td21" else "quad.zone1"
+    assert {loop for e, loop in operated if e == element} == {"AG", "BG", "CG", "AB", "BC", "CA"}
+    first = min(sample for e, sample, _, operate in decisions if operate and e == element)
+    assert first - inception < round(0.030 * ATP_FS_HZ)  # a zone-1 trip within 30 ms of inception
+
+
+# --- same decisions after a COMTRADE round trip --------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def sim_run() -> Any:
+    return simulate(Scenario(source="SG", fault_type="ABCG", m_f=0.5, r_f_ohm=0.0, duration_s=0.4))
+
+
+def _run_batches(v: np.ndarray, i: np.ndarray) -> list[SampleBatch]:
+    return [SampleBatch("MU01", 1, k, FS_HZ, sample_stamp_ns(EPOCH_NS, k, FS_HZ), 0, v[k:k + BATCH],
+                        i[k:k + BATCH]) for k in range(0, v.shape[0], BATCH)]
+
+
+@pytest.mark.parametrize(("revision", "data_format"), [(2013, "FLOAT32"), (1999, "BINARY")])
+@pytest.mark.parametrize("kind", ["td21", "quad"])
+def test_an_imported_record_gives_the_same_decisions(tmp_path: Path, sim_run: Any, kind: str, revision: int,
+                                                     data_format: str) -> None:
+    original, _, _ = _feed(RelayChannel(kind), _run_batches(sim_run.v, sim_run.i))
+    assert any(operate for *_, operate in original)  # a solid fault at half the line: zone 1 trips
+    samples = np.column_stack((sim_run.v, sim_run.i))
+    cfg, _ = write_comtrade(tmp_path / "run", station="IQ Relay Lab", device="MU01", t0_ns=EPOCH_NS,
+                            sample_rate_hz=FS_HZ, analog=[AnalogChannel(name, name[1].upper(), "V" if name[0] == "v"
+                                                                        else "A", samples[:, k])
+                                                          for k, name in enumerate(PHASES)],
+                            revision=revision, data_format=data_format)
+    record = resample(read_comtrade(cfg), FS_HZ)  # same rate: the record itself
+    cmap = ChannelMap(*PHASES)
+    replayed, _, _ = _feed(RelayChannel(kind), record_batches(record, cmap, BATCH))
+    if data_format == "FLOAT32":
+        assert replayed == original
+    else:
+        # 16 bits: each value moves by up to half an LSB (2.7 V of 180 kV, 0.015 A of 1 kA here), which
+        # can move a threshold crossing by at most a sample where the margin is that thin.
+        assert [(e, loops, op) for e, _, loops, op in replayed] == [(e, loops, op) for e, _, loops, op in original]
+        assert all(abs(a[1] - b[1]) <= 1 for a, b in zip(replayed, original))
+
+
+# --- bag export ------------------------------------------------------------------------------------------------
+
+N_BATCHES = 60
+LOST_BATCH = 23  # a batch the recorder lost: its samples are missing values in the record
+
+
+def _sv(k: int) -> SampledValues:
+    msg = SampledValues(sv_id="MU01", conf_rev=1, first_sample=k * BATCH, sample_rate_hz=FS_HZ)
+    msg.header.frame_id = "bus1"
+    msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(sample_stamp_ns(EPOCH_NS, k * BATCH, FS_HZ))
+    for c, name in enumerate(PHASES):
+        setattr(msg, name, [float(1000 * c + k * BATCH + j) for j in range(BATCH)])
+    return msg
+
+
+def _trip(relay_id: str, element: str, criterion: str, sample: int, operate: bool, loops: list[str]) -> Trip:
+    msg = Trip(relay_id=relay_id, element=element, criterion=criterion, loops=loops, sample=sample,
+               operate=operate)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(sample_stamp_ns(EPOCH_NS, sample, FS_HZ))
+    return msg
+
+
+TRIPS = [(10, _trip("td21_k1", "td21.zone1", "time", 102, True, ["AG"])),
+         (12, _trip("quad_k1", "quad.zone1", "", 118, True, ["AG", "BG"])),
+         (14, _trip("quad_k1", "quad.zone1", "", 130, False, ["AG"])),  # BG still operated
+         (20, _trip("quad_k1", "quad.zone1", "", 140, False, ["BG"])),
+         (30, _trip("td21_k1", "td21.zone1", "time", 251, True, ["BG"]))]  # AG never reset: still set
+
+
+def _write_bag(bag_dir: Path) -> None:
+    with BagWriter(bag_dir, chunk_size=4 * 1024) as bag:
+        bag.add_topic(topics.SAMPLED_VALUES, "iq_msgs/msg/SampledValues",
+                      offered_qos_yaml([topics.SAMPLED_VALUES_QOS]))
+        bag.add_topic(topics.TRIPS, "iq_msgs/msg/Trip", offered_qos_yaml([topics.EVENTS_QOS]))
+        for k in range(N_BATCHES):
+            msgs = [] if k == LOST_BATCH else [(topics.SAMPLED_VALUES, _sv(k))]
+            msgs += [(topics.TRIPS, trip) for at, trip in TRIPS if at == k]
+            for topic, msg in msgs:
+                data = serialize_message(msg)
+                stamp = header_stamp_ns(data)
+                assert stamp is not None
+                bag.write(topic, data, stamp, stamp)
+
+
+@pytest.fixture(scope="module")
+def bag_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("bags") / "run1"
+    _write_bag(path)
+    return path
+
+
+def test_export_from_a_bag_sets_the_status_channels_at_the_trip_samples(tmp_path: Path, bag_dir: Path) -> None:
+    result = export_bag(bag_dir, tmp_path / "run1", revision=1999, data_format="ASCII")
+    assert result.n_samples == N_BATCHES * BATCH and result.missing_samples == BATCH
+    assert result.status_names == ("td21_k1 td21.zone1 time", "quad_k1 quad.zone1")
+    record = read_comtrade(result.cfg_path)
+    assert record.start_ns == EPOCH_NS // 1000 * 1000 + 1000 * (EPOCH_NS % 1000 >= 500)
+    assert record.analog_names == PHASES and record.config.device == "MU01"
+    assert [c.unit for c in record.config.analog] == ["V", "V", "V", "A", "A", "A"]
+    k = np.arange(record.n_samples)
+    lost = (k // BATCH) == LOST_BATCH
+    assert np.isnan(record.analog[lost]).all()
+    for c in range(6):
+        error = np.abs(record.analog[~lost, c] - (1000.0 * c + k)[~lost])
+        assert error.max() <= record.config.analog[c].a / 2 * (1 + 1e-9)
+    td21, quad = record.status[:, 0], record.status[:, 1]
+    assert np.array_equal(td21, k >= 102)
+    assert np.array_equal(quad, (k >= 118) & (k < 140))
+
+
+def test_export_of_every_format_reads_back(tmp_path: Path, bag_dir: Path) -> None:
+    for revision, data_format in COMBINATIONS:
+        result = export_bag(bag_dir, tmp_path / f"r{revision}{data_format}", revision, data_format)
+        assert read_comtrade(result.cfg_path).n_samples == N_BATCHES * BATCH
+
+
+# --- command line --------------------------------------------------------------------------------------------
+
+def test_cli_export_and_info(tmp_path: Path, bag_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli(["export", str(bag_dir), str(tmp_path / "out"), "--revision", "2013", "--format", "binary32"]) == 0
+    out = capsys.readouterr()
+    assert "300 samples, 2 status channels" in out.out and f"{BATCH} samples were not in the bag" in out.err
+    assert cli(["info", str(tmp_path / "out.cfg")]) == 0
+    out = capsys.readouterr().out
+    assert "revision 2013, BINARY32" in out and "5000 Hz, 300 of 300 samples" in out and "'quad_k1 quad.zone1'" in out
+
+
+def test_cli_damaged_inputs_give_a_message_and_exit_1(tmp_path: Path, bag_dir: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli(["info", str(tmp_path / "none.cfg")]) == 1
+    assert "comtrade: error:" in capsys.readouterr().err
+    assert cli(["export", str(tmp_path / "nobag"), str(tmp_path / "x")]) == 1
+    assert "comtrade: error:" in capsys.readouterr().err
+    # A bag cut mid-file: what could be read is exported, with a warning and exit 1.
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (mcap,) = bag_dir.glob("*.mcap")
+    data = mcap.read_bytes()
+    (cut / "cut_0.mcap").write_bytes(data[:len(data) * 2 // 3])
+    assert cli(["export", str(cut / "cut_0.mcap"), str(tmp_path / "part")]) == 1
+    err = capsys.readouterr().err
+    assert "comtrade: warning:" in err and "recovered" in err
+    part = read_comtrade(tmp_path / "part.cfg")
+    assert 0 < part.n_samples < N_BATCHES * BATCH
+    # A cut .dat: shown as far as it reads.
+    dat = tmp_path / "part.dat"
+    dat.write_bytes(dat.read_bytes()[:-3])
+    assert cli(["info", str(tmp_path / "part.cfg")]) == 1
+    assert "samples read" in capsys.readouterr().err
+
+
+def test_cli_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in (["export", "b", "o", "--revision", "1999", "--format", "FLOAT32"], ["export", "b"],
+                 ["convert", "x"], ["info", "x", "--colour"]):
+        with pytest.raises(SystemExit) as exc:
+            cli(argv)
+        assert exc.value.code == 2
+    assert "not part of revision 1999" in capsys.readouterr().err
+
+
+def test_the_wrapper_script_has_help_on_every_command() -> None:
+    for argv in ([], ["export"], ["info"]):
+        done = subprocess.run([str(ROOT / "scripts" / "comtrade"), *argv, "--help"], capture_output=True, text=True,
+                              timeout=120, check=False)
+        assert done.returncode == 0, done.stderr
+        assert "usage: comtrade" in done.stdout
