@@ -1,0 +1,427 @@
+"""Fault sweep: every case of a fault matrix through both relays, one tidy table, resumable.
+
+    python -m iq_relay.sweep --out DIR [--sources SG GFM1] [--faults ABCG] [--mf ...] [--rf ...]
+                             [--inception ...] [--sir ...] [--workers N] [--graph] [--no-report]
+
+The default matrix is SPEC §1 (SG, GFM1, GFM2; ABCG; nine m_f, six R_f; 0°:
+162 cases). Each case is simulated open loop (no breaker: the fault lasts to
+the end of the run) and fed to the relays exactly as the node graph runs
+them, one `RelayChannel` per relay of `iq_relay.graph.DEFAULT_RELAYS` (TD21
+with the time criterion, TD21 with the threshold criterion, the
+quadrilateral), and judged by `iq_relay.comparison.judge`: the offline table
+and the live logger's mean the same. `--graph` runs the same cases through
+the live node graph instead (one process per node; slow, sequential).
+
+DIR/results.csv gains one row per case and relay element as each case ends,
+so an interrupted sweep resumes where it stopped; the report (iq_relay.report)
+is written next to it. No ROS import on the offline path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, fields, replace
+from functools import partial
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from grid_sim.emt import Record, Scenario, ScenarioError, simulate
+from grid_sim.system import DEFAULT_SYSTEM
+from iq_relay.channel import ELEMENTS, ChannelOutput, Decision, RelayChannel
+from iq_relay.comparison import ZONE1_REACH, CaseInfo, ComparisonRow, csv_record, judge, row_from_csv
+from iq_relay.graph import DEFAULT_RELAYS
+from iq_relay.stream import SampleBatch
+
+__all__ = ["SweepSpec", "SweepCase", "SweepRow", "SweepError", "cases", "run_case", "run_graph_case",
+           "selected_cases", "result_columns", "read_results", "run_sweep", "RESULT_COLUMNS", "main"]
+
+# SPEC §1 fault matrix.
+SPEC_SOURCES = ("SG", "GFM1", "GFM2")
+SPEC_M_F = (0.2, 0.45, 0.5, 0.6, 0.7, 0.75, 0.81, 0.9, 0.99)
+SPEC_R_F_OHM = (0.0, 2.0, 5.0, 8.0, 10.0, 15.0)
+DEFAULT_SIR = DEFAULT_SYSTEM.sir_source
+
+RESULT_COLUMNS = ("source", "fault_type", "m_f", "r_f_ohm", "inception_deg", "relay", "element", "criterion",
+                  "expected", "tripped", "trip_time_ms", "verdict")
+RESULTS_NAME = "results.csv"
+TRACES_DIR = "traces"
+# Traces kept for the report's plots: from shortly before inception to the end of the run
+# (a GFM's limiter can walk the impedance into zone 1 long after the TD21 window closed).
+TRACE_BEFORE_S = 0.010
+ROWS_PER_CASE = sum(len(ELEMENTS[r.kind]) for r in DEFAULT_RELAYS)
+
+
+class SweepError(RuntimeError):
+    """A sweep that cannot go on (the message says why and what to do)."""
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """The fault matrix: every combination of the lists is one case. SIR is the source's, SIR_s."""
+
+    sources: tuple[str, ...] = SPEC_SOURCES
+    fault_types: tuple[str, ...] = ("ABCG",)
+    m_f: tuple[float, ...] = SPEC_M_F
+    r_f_ohm: tuple[float, ...] = SPEC_R_F_OHM
+    inception_deg: tuple[float, ...] = (0.0,)
+    sir: tuple[float, ...] = (DEFAULT_SIR,)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            values = getattr(self, f.name)
+            if not values:
+                raise ValueError(f"the list of {f.name} is empty")
+            if len(set(values)) != len(values):
+                raise ValueError(f"the list of {f.name} repeats a value: {list(values)}")
+        # The simulator's own validation, one value at a time, so the message names the bad one.
+        for name, key in (("sources", "source"), ("fault_types", "fault_type"), ("m_f", "m_f"),
+                          ("r_f_ohm", "r_f_ohm"), ("inception_deg", "inception_deg")):
+            for value in getattr(self, name):
+                Scenario(**{key: value})
+        for sir in self.sir:
+            try:
+                replace(DEFAULT_SYSTEM, sir_source=sir)
+            except ValueError as exc:
+                raise ValueError(f"SIR {sir!r} not usable: {exc}") from exc
+
+    @property
+    def sweeps_sir(self) -> bool:
+        """A table of several SIRs (or another than SPEC's) needs a sir column."""
+        return self.sir != (DEFAULT_SIR,)
+
+
+@dataclass(frozen=True)
+class SweepCase:
+    source: str
+    fault_type: str
+    m_f: float
+    r_f_ohm: float
+    inception_deg: float
+    sir: float = DEFAULT_SIR
+
+    @property
+    def key(self) -> tuple[str, str, float, float, float, float]:
+        return (self.source, self.fault_type, self.m_f, self.r_f_ohm, self.inception_deg, self.sir)
+
+    @property
+    def case_id(self) -> str:
+        return (f"{self.source}_{self.fault_type}_m{self.m_f:g}_r{self.r_f_ohm:g}_i{self.inception_deg:g}"
+                f"_sir{self.sir:g}")
+
+    def scenario(self) -> Scenario:
+        system = DEFAULT_SYSTEM if self.sir == DEFAULT_SIR else replace(DEFAULT_SYSTEM, sir_source=self.sir)
+        return Scenario(source=self.source, fault_type=self.fault_type, m_f=self.m_f, r_f_ohm=self.r_f_ohm,
+                        inception_deg=self.inception_deg, system=system)
+
+
+@dataclass(frozen=True)
+class SweepRow(ComparisonRow):
+    """A comparison row and the SIR of its case."""
+
+    sir: float = DEFAULT_SIR
+
+
+def cases(spec: SweepSpec) -> list[SweepCase]:
+    """Every case of the matrix, source-major (neighbouring cases cost alike)."""
+    return [SweepCase(*combo) for combo in itertools.product(spec.sources, spec.fault_types, spec.m_f, spec.r_f_ohm,
+                                                             spec.inception_deg, spec.sir)]
+
+
+def selected_cases(spec: SweepSpec) -> list[SweepCase]:
+    """The cases whose traces the report plots: per source and SIR, one internal and one external fault
+    (nearest 0.5 and 0.9 of the line), each solid and resistive (nearest 10 Ω), first fault type and angle."""
+    internal = [m for m in spec.m_f if m < ZONE1_REACH]
+    external = [m for m in spec.m_f if m >= ZONE1_REACH]
+    m_fs = ([min(internal, key=lambda m: abs(m - 0.5))] if internal else []) + \
+           ([min(external, key=lambda m: abs(m - 0.9))] if external else [])
+    r_fs = sorted({min(spec.r_f_ohm), min(spec.r_f_ohm, key=lambda r: abs(r - 10.0))})
+    return [SweepCase(source, spec.fault_types[0], m_f, r_f, spec.inception_deg[0], sir)
+            for source in spec.sources for sir in spec.sir for m_f in m_fs for r_f in r_fs]
+
+
+def _case_info(case: SweepCase, record: Record) -> CaseInfo:
+    inception = next((e.sample for e in record.events if e.kind == "fault_inception"), None)
+    n = record.v.shape[0]
+    duration_s = None if inception is None else (n - inception) / record.sample_rate_hz
+    return CaseInfo(case.case_id, case.source, case.fault_type, case.m_f, case.r_f_ohm, case.inception_deg,
+                    record.sample_rate_hz, inception, duration_s)
+
+
+def run_case(case: SweepCase, traces_dir: Path | None = None) -> list[SweepRow]:
+    """Simulate one case open loop and judge every relay element on it, as the node graph would.
+
+    The whole record goes to each relay as one batch (the cores are chunk
+    invariant). With traces_dir, the traces the report plots are saved there
+    as CASE_ID.npz.
+    """
+    record = simulate(case.scenario())
+    info = _case_info(case, record)
+    batch = SampleBatch("sweep", 1, 0, record.sample_rate_hz, 0, 0, record.v, record.i)
+    rows: list[SweepRow] = []
+    channels: dict[str, tuple[RelayChannel, ChannelOutput]] = {}
+    first_trip: dict[str, Decision] = {}  # "relay/element": its first trip
+    for relay in DEFAULT_RELAYS:
+        channel = RelayChannel(relay.kind, relay.params, fs_hz=record.sample_rate_hz)
+        out = channel.feed(batch)
+        for d in out.decisions:
+            if d.event.operate:
+                first_trip.setdefault(f"{relay.relay_id}/{d.event.element}", d)
+        for element in channel.elements:
+            trip = first_trip.get(f"{relay.relay_id}/{element}")
+            row = judge(info, relay.relay_id, element, channel.criterion, None if trip is None else trip.sample)
+            rows.append(SweepRow(**asdict(row), sir=case.sir))
+        channels[relay.relay_id] = (channel, out)
+    if traces_dir is not None and info.inception_sample is not None:
+        _save_traces(traces_dir / f"{case.case_id}.npz", case, info, channels, first_trip)
+    return rows
+
+
+def _save_traces(path: Path, case: SweepCase, info: CaseInfo, channels: dict[str, tuple[RelayChannel, ChannelOutput]],
+                 first_trip: dict[str, Decision]) -> None:
+    fs = info.sample_rate_hz
+    assert info.inception_sample is not None
+    lo = max(0, info.inception_sample - int(TRACE_BEFORE_S * fs))
+    td21_channel, td21 = channels["td21_time"]
+    quad = channels["quad"][1].element_output
+    elements = [f"{r.relay_id}/{e}" for r in DEFAULT_RELAYS for e in ELEMENTS[r.kind]]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # Written under a temporary name first: a report never reads half a file.
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(
+        tmp, source=case.source, fault_type=case.fault_type, m_f=case.m_f, r_f_ohm=case.r_f_ohm,
+        inception_deg=case.inception_deg, sir=case.sir, sample_rate_hz=fs, first_sample=lo,
+        inception_sample=info.inception_sample, e_threshold_vs=td21_channel.settings.e_threshold_vs,
+        psi_op=td21.element_output.psi_op[lo:], psi_rst=td21.element_output.psi_rst[lo:],
+        running_sum=td21.element_output.running_sum[lo:], apparent_impedance=quad.apparent_impedance[lo:],
+        elements=np.array(elements),
+        trip_samples=np.array([first_trip[e].sample if e in first_trip else -1 for e in elements]),
+        trip_loops=np.array([",".join(first_trip[e].event.loops) if e in first_trip else "" for e in elements]))
+    os.replace(tmp, path)
+
+
+def run_graph_case(case: SweepCase, timeout_s: float = 300.0) -> list[SweepRow]:
+    """One case through the live node graph (python -m iq_relay.graph, open loop, not recorded)."""
+    if case.sir != DEFAULT_SIR:
+        raise SweepError(f"--graph runs the SPEC system only (SIR_s {DEFAULT_SIR:g}); case {case.case_id} "
+                         "needs the offline path")
+    with tempfile.TemporaryDirectory(prefix="sweep_graph_") as tmp:
+        cmd = [sys.executable, "-m", "iq_relay.graph", "--open-loop", "--no-record", "--out", tmp,
+               "--source", case.source, "--fault", case.fault_type, "--mf", repr(case.m_f), "--rf", repr(case.r_f_ohm),
+               "--inception", repr(case.inception_deg)]
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+        result = Path(tmp) / "comparison.json"
+        if done.returncode != 0 or not result.exists():
+            tail = "\n".join(done.stderr.strip().splitlines()[-15:])
+            raise SweepError(f"node graph failed for {case.case_id} (exit {done.returncode}):\n{tail}")
+        # The graph names its case itself; the sweep's key is what identifies a row here. Rows in the
+        # offline path's order, so the two tables compare line by line.
+        order = [f"{r.relay_id}/{e}" for r in DEFAULT_RELAYS for e in ELEMENTS[r.kind]]
+        rows = [SweepRow(**{**d, "case_id": case.case_id}, sir=case.sir) for d in json.loads(result.read_text())]
+        return sorted(rows, key=lambda r: order.index(f"{r.relay}/{r.element}") if f"{r.relay}/{r.element}" in order
+                      else len(order))
+
+
+def result_columns(spec: SweepSpec) -> tuple[str, ...]:
+    return RESULT_COLUMNS + (("sir",) if spec.sweeps_sir else ())
+
+
+def read_results(path: Path) -> list[SweepRow]:
+    """The rows of a results.csv (a last line cut short by an interrupted write is ignored)."""
+    text = path.read_text()
+    if text and not text.endswith("\n"):
+        text = text[:text.rfind("\n") + 1]
+    rows = []
+    for record in csv.DictReader(text.splitlines()):
+        sir = float(record["sir"]) if record.get("sir") else DEFAULT_SIR
+        case = SweepCase(record["source"], record["fault_type"], float(record["m_f"]), float(record["r_f_ohm"]),
+                         float(record["inception_deg"]), sir)
+        rows.append(SweepRow(**asdict(row_from_csv(record, case.case_id)), sir=sir))
+    return rows
+
+
+def _row_key(row: SweepRow) -> tuple[str, str, float, float, float, float]:
+    return (row.source, row.fault_type, row.m_f, row.r_f_ohm, row.inception_deg, row.sir)
+
+
+def _resume(path: Path, columns: tuple[str, ...]) -> set[tuple[str, str, float, float, float, float]]:
+    """Keys of the complete cases already in results.csv; a case cut short is removed to be run again."""
+    if not path.exists() or path.stat().st_size == 0:
+        with path.open("w", newline="") as f:
+            csv.writer(f).writerow(columns)
+        return set()
+    with path.open(newline="") as f:
+        header = tuple(next(csv.reader(f), ()))
+    if header != columns:
+        raise SweepError(f"{path} has the columns {', '.join(header)}; this sweep writes {', '.join(columns)} "
+                         "(a SIR sweep adds 'sir'). Use another --out, or remove the file to start afresh.")
+    try:
+        rows = read_results(path)
+    except (KeyError, ValueError) as exc:
+        raise SweepError(f"{path} cannot be read as sweep results ({exc}); use another --out, or remove it") from exc
+    by_case: dict[tuple[str, str, float, float, float, float], list[SweepRow]] = {}
+    for row in rows:
+        by_case.setdefault(_row_key(row), []).append(row)
+    complete = {key: rs for key, rs in by_case.items() if len(rs) == ROWS_PER_CASE}
+    if len(complete) != len(by_case) or len(rows) != sum(map(len, complete.values())) or \
+            not path.read_text().endswith("\n"):
+        # Rewrite without the partial case, atomically, so that appending starts from whole cases.
+        tmp = path.with_suffix(".tmp")
+        with tmp.open("w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(columns)
+            for rs in complete.values():
+                writer.writerows(_csv_values(r, columns) for r in rs)
+        os.replace(tmp, path)
+    return set(complete)
+
+
+def _csv_values(row: SweepRow, columns: Sequence[str]) -> list[object]:
+    record = csv_record(row)
+    return [record[c] for c in columns]
+
+
+class _Progress:
+    """`[####    ] 81/162 cases, 12.3 s` on stderr, redrawn in place."""
+
+    def __init__(self, total: int, done: int = 0, width: int = 30) -> None:
+        self.total, self.done, self.width, self.start = total, done, width, time.monotonic()
+
+    def advance(self, n: int = 1) -> None:
+        self.done += n
+        filled = self.width * self.done // max(self.total, 1)
+        print(f"\r[{'#' * filled}{' ' * (self.width - filled)}] {self.done}/{self.total} cases, "
+              f"{time.monotonic() - self.start:.1f} s", end="", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        print(file=sys.stderr, flush=True)
+
+
+def _run_offline(todo: Sequence[tuple[SweepCase, Path | None]], workers: int) -> Iterator[list[SweepRow]]:
+    if workers == 1 or len(todo) <= 1:
+        for case, traces in todo:
+            yield run_case(case, traces)
+        return
+    # Spawned workers (never fork a caller's threads); each imports and loads the compiled
+    # kernels once, and takes a few cases per message to keep the per-case overhead low.
+    chunksize = max(1, min(8, len(todo) // (4 * workers)))
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        yield from pool.map(_run_item, todo, chunksize=chunksize)
+
+
+def _run_item(item: tuple[SweepCase, Path | None]) -> list[SweepRow]:
+    return run_case(*item)
+
+
+def run_sweep(spec: SweepSpec, out_dir: Path, *, workers: int | None = None, graph: bool = False,
+              progress: bool = True) -> Path:
+    """Run the cases of spec not yet in out_dir/results.csv, appending each as it ends; returns the CSV's path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / RESULTS_NAME
+    columns = result_columns(spec)
+    done = _resume(path, columns)
+    all_cases = cases(spec)
+    todo_cases = [c for c in all_cases if c.key not in done]
+    traces_dir = out_dir / TRACES_DIR
+    chosen = {c.key for c in selected_cases(spec)}
+    missing_traces = [c for c in selected_cases(spec) if not (traces_dir / f"{c.case_id}.npz").exists()]
+    if done:
+        print(f"sweep: resuming: {len(all_cases) - len(todo_cases)} of {len(all_cases)} cases already in {path}; "
+              f"running {len(todo_cases)}", file=sys.stderr, flush=True)
+    bar = _Progress(len(all_cases), len(all_cases) - len(todo_cases)) if progress else None
+    workers = max(1, min((os.cpu_count() or 1) if workers is None else workers, len(todo_cases) or 1))
+    with path.open("a", newline="") as f:
+        writer = csv.writer(f)
+        if graph:
+            results: Iterable[list[SweepRow]] = (run_graph_case(c) for c in todo_cases)
+        else:
+            results = _run_offline([(c, traces_dir if c.key in chosen else None) for c in todo_cases], workers)
+        for rows in results:
+            writer.writerows(_csv_values(r, columns) for r in rows)
+            f.flush()  # a case is either in the file whole or not at all, even if the sweep is killed
+            if bar is not None:
+                bar.advance()
+    if bar is not None:
+        bar.close()
+    # Traces of selected cases that were computed before (resume) or by the graph come from the offline
+    # cores: the same samples and the same relay code, so the plots show what the table judged.
+    redo = [c for c in missing_traces if graph or c.key in done]
+    for _ in _run_offline([(c, traces_dir) for c in redo], workers):
+        pass
+    return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    def listed(values: Sequence[float | str]) -> str:
+        return " ".join(f"{v:g}" if isinstance(v, float) else v for v in values)
+
+    p = argparse.ArgumentParser(prog="sweep", description=__doc__.split("\n\n")[0],
+                                epilog="Default matrix: SPEC §1, 3 sources × 9 m_f × 6 R_f = 162 cases. "
+                                       "results.csv is appended case by case; run again to resume.")
+    p.add_argument("--out", type=Path, default=Path("out/sweep"),
+                   help="output directory for results.csv, traces/ and the report (default: out/sweep)")
+    p.add_argument("--sources", nargs="+", default=list(SPEC_SOURCES), metavar="SOURCE",
+                   help=f"SG, GFM1, GFM2 (default: {listed(SPEC_SOURCES)})")
+    p.add_argument("--faults", nargs="+", default=["ABCG"], metavar="TYPE",
+                   help="ABCG, ABC, AG, BC, BCG, none (default: ABCG)")
+    p.add_argument("--mf", nargs="+", type=float, default=list(SPEC_M_F), metavar="M_F",
+                   help=f"fault distances, per unit of line length, in (0, 1) (default: {listed(SPEC_M_F)})")
+    p.add_argument("--rf", nargs="+", type=float, default=list(SPEC_R_F_OHM), metavar="OHM",
+                   help=f"fault resistances per phase, Ω (default: {listed(SPEC_R_F_OHM)})")
+    p.add_argument("--inception", nargs="+", type=float, default=[0.0], metavar="DEG",
+                   help="point-on-wave of v_a at inception, degrees (default: 0)")
+    p.add_argument("--sir", nargs="+", type=float, default=[DEFAULT_SIR], metavar="SIR",
+                   help=f"source impedance ratios SIR_s = |Zs|/|Z_line1| (default: {DEFAULT_SIR:g}; "
+                        "any other list adds a sir column to results.csv)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="worker processes of the offline path (default: the machine's cores)")
+    p.add_argument("--graph", action="store_true",
+                   help="run each case through the live node graph instead: sequential, tens of seconds a case")
+    p.add_argument("--no-report", dest="report", action="store_false", help="do not write DIR/report.md")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {args.out} exists and is not a directory")
+    try:
+        spec = SweepSpec(tuple(args.sources), tuple(args.faults), tuple(args.mf), tuple(args.rf),
+                         tuple(args.inception), tuple(args.sir))
+    except (ScenarioError, ValueError) as exc:
+        parser.error(str(exc))
+    if args.graph and spec.sweeps_sir:
+        parser.error("--graph runs the SPEC system only; --sir needs the offline path")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        parser.error(f"cannot create --out {args.out}: {exc.strerror}")
+    try:
+        path = run_sweep(spec, args.out, workers=args.workers, graph=args.graph)
+    except SweepError as exc:
+        print(f"sweep: error: {exc}", file=sys.stderr)
+        return 1
+    print(path)
+    if args.report:
+        from iq_relay.report import write_report  # matplotlib only when a report is wanted
+
+        print(write_report(path, args.out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

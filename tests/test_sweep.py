@@ -1,0 +1,196 @@
+"""Fault sweep and its report: a reduced matrix end to end, resume, offline = RelayChannel, bad inputs."""
+
+from __future__ import annotations
+
+import csv
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from grid_sim.emt import simulate
+from iq_relay.channel import RelayChannel, build_settings, default_values
+from iq_relay.core import zone_contains
+from iq_relay.graph import DEFAULT_RELAYS
+from iq_relay.report import element_label, zone_polygon
+from iq_relay.stream import SampleBatch
+from iq_relay.sweep import (RESULT_COLUMNS, SweepCase, SweepSpec, cases, main, read_results, run_case,
+                            selected_cases)
+
+ROOT = Path(__file__).resolve().parents[1]
+SOURCES, M_F, R_F = ("SG", "GFM2"), ("0.5", "0.9"), ("0", "10")
+ARGS = ["--sources", *SOURCES, "--mf", *M_F, "--rf", *R_F, "--workers", "2"]
+N_CASES = len(SOURCES) * len(M_F) * len(R_F)
+ELEMENTS = {("td21_time", "td21.zone1", "time"), ("td21_threshold", "td21.zone1", "threshold"),
+            ("quad", "quad.zone1", ""), ("quad", "quad.zone2", "")}
+
+
+def sweep_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(ROOT / "scripts" / "sweep"), *args], capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    out = tmp_path_factory.mktemp("sweep")
+    done = sweep_cli("--out", str(out), *ARGS)
+    assert done.returncode == 0, done.stderr
+    return out, done
+
+
+def read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        return list(reader.fieldnames or []), list(reader)
+
+
+def test_results_have_the_columns_and_one_row_per_case_and_element(swept):
+    out, done = swept
+    header, rows = read_csv(out / "results.csv")
+    assert tuple(header) == RESULT_COLUMNS
+    assert len(rows) == N_CASES * len(ELEMENTS)
+    per_case: dict[tuple[str, ...], set[tuple[str, str, str]]] = {}
+    for r in rows:
+        key = (r["source"], r["fault_type"], r["m_f"], r["r_f_ohm"], r["inception_deg"])
+        per_case.setdefault(key, set()).add((r["relay"], r["element"], r["criterion"]))
+    assert len(per_case) == N_CASES
+    assert all(elements == ELEMENTS for elements in per_case.values())  # TD21 with both criteria, every case
+    assert {float(r["m_f"]) for r in rows} == {0.5, 0.9} and {r["source"] for r in rows} == set(SOURCES)
+    assert f"{N_CASES}/{N_CASES} cases" in done.stderr  # the progress bar
+
+
+def test_verdicts_agree_with_expected_and_tripped(swept):
+    _, rows = read_csv(swept[0] / "results.csv")
+    for r in rows:
+        tripped = r["tripped"] == "True"
+        assert tripped == (r["trip_time_ms"] != "")
+        assert r["expected"] == ("internal" if float(r["m_f"]) < 0.8 else "external") or \
+            (r["element"] == "quad.zone2" and r["expected"] == "not required")  # 0.29 s of fault < 0.3 s delay
+        allowed = {("internal", True): {"correct trip", "spurious trip"}, ("internal", False): {"missed trip"},
+                   ("external", True): {"overreach", "spurious trip"}, ("external", False): {"correct restraint"},
+                   ("not required", True): {"spurious trip"}, ("not required", False): {"not judged"}}
+        assert r["verdict"] in allowed[(r["expected"], tripped)], r
+        if r["verdict"] == "spurious trip" and r["expected"] != "not required":
+            assert float(r["trip_time_ms"]) < 0.0  # only a trip before the fault is spurious here
+
+
+def test_report_has_every_grid_and_every_plot(swept):
+    out, _ = swept
+    report = (out / "report.md").read_text()
+    for source in SOURCES:
+        for key in ELEMENTS:
+            assert f"### {source} — {element_label(*key)}" in report
+            assert f"| {source} | 0.3 | {element_label(*key)} |" in report  # dependability / security row
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
+    for case in selected_cases(SweepSpec(SOURCES, m_f=(0.5, 0.9), r_f_ohm=(0.0, 10.0))):
+        assert f"td21_{case.case_id}.png" in images and f"rx_{case.case_id}.png" in images
+    assert sum(name.startswith("map_") for name in images) == 4  # m_f 0.5, 0.9 × R_f 0, 10
+    for name in images:
+        png = out / name
+        assert png.is_file() and png.stat().st_size > 0, name
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_resume_runs_only_the_missing_cases(swept, tmp_path):
+    out = tmp_path / "resumed"
+    shutil.copytree(swept[0], out)
+    full = (out / "results.csv").read_text()
+    lines = full.splitlines(keepends=True)
+    # Six rows gone (one case and a half) and a line cut short, as a killed sweep leaves it.
+    cut = "".join(lines[:-6]) + lines[-6][:10]
+    (out / "results.csv").write_text(cut)
+    done = sweep_cli("--out", str(out), *ARGS, "--no-report")
+    assert done.returncode == 0, done.stderr
+    assert f"resuming: {N_CASES - 2} of {N_CASES} cases already" in done.stderr
+    assert "running 2" in done.stderr
+    assert (out / "results.csv").read_text() == full
+
+
+def test_offline_rows_equal_relay_channels_fed_like_a_node(swept):
+    case = SweepCase("GFM2", "ABCG", 0.9, 10.0, 0.0)
+    rows = run_case(case)
+    # The pool's rows (CSV) are the in-process ones.
+    in_csv = [r for r in read_results(swept[0] / "results.csv") if (r.source, r.m_f, r.r_f_ohm) == ("GFM2", 0.9, 10.0)]
+    assert [(r.relay, r.element, r.tripped, r.trip_time_ms, r.verdict) for r in in_csv] == \
+        [(r.relay, r.element, r.tripped, r.trip_time_ms, r.verdict) for r in rows]
+    # Independently: the record in 1 ms batches (the node's batch) through one channel per relay.
+    record = simulate(case.scenario())
+    inception = next(e.sample for e in record.events if e.kind == "fault_inception")
+    fs = record.sample_rate_hz
+    by_element = {(r.relay, r.element): r for r in rows}
+    for relay in DEFAULT_RELAYS:
+        channel = RelayChannel(relay.kind, relay.params, fs_hz=fs)
+        first: dict[str, int] = {}
+        for k in range(0, record.v.shape[0], 5):
+            batch = SampleBatch("mu", 1, k, fs, 0, 0, record.v[k:k + 5], record.i[k:k + 5])
+            for d in channel.feed(batch).decisions:
+                if d.event.operate:
+                    first.setdefault(d.event.element, d.sample)
+        for element in channel.elements:
+            row = by_element[(relay.relay_id, element)]
+            expected = None if element not in first else (first[element] - inception) * 1e3 / fs
+            assert row.trip_time_ms == pytest.approx(expected) if expected is not None else row.trip_time_ms is None
+            assert row.criterion == channel.criterion
+
+
+def test_default_spec_is_the_spec_matrix():
+    spec = SweepSpec()
+    assert len(cases(spec)) == 162
+    assert {c.source for c in cases(spec)} == {"SG", "GFM1", "GFM2"}
+    assert len(selected_cases(spec)) == 12  # per source: 0.5 and 0.9, at 0 and 10 Ω
+
+
+def test_zone_polygon_is_the_characteristic_of_zone_contains():
+    q = build_settings("quad", default_values("quad"), 5000.0)
+    for zone in (q.zone1, q.zone2):
+        for ground in (True, False):
+            poly = zone_polygon(zone, q.z1_ohm, ground)
+            assert 4 <= len(poly) <= 5
+            centre = poly.mean()
+            mids = (poly + np.roll(poly, -1)) / 2
+            inward, outward = mids + 0.01 * (centre - mids), mids - 0.01 * (centre - mids)
+            assert zone_contains(zone, q.z1_ohm, np.append(inward, centre), ground).all()
+            assert not zone_contains(zone, q.z1_ohm, outward, ground).any()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--sources", "SG", "XX"], "unknown source 'XX'"),
+    (["--mf", "0.5", "1.2"], "m_f must be inside (0, 1)"),
+    (["--rf", "-1"], "r_f_ohm must be >= 0"),
+    (["--sir", "0"], "SIR 0.0 not usable"),
+    (["--mf", "0.5", "0.5"], "repeats a value"),
+    (["--workers", "0"], "--workers must be >= 1"),
+    (["--no-such-option"], "unrecognized arguments: --no-such-option"),
+])
+def test_bad_input_is_refused_with_a_clear_message(args, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(["--out", str(tmp_path / "o"), *args])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_bad_paths_are_refused(tmp_path, capsys):
+    not_a_dir = tmp_path / "file"
+    not_a_dir.write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        main(["--out", str(not_a_dir)])
+    assert exc.value.code == 2 and "exists and is not a directory" in capsys.readouterr().err
+    # A results.csv of another table shape (a SIR sweep's) is not appended to.
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "results.csv").write_text(",".join(RESULT_COLUMNS + ("sir",)) + "\n")
+    assert main(["--out", str(other), "--sources", "SG", "--mf", "0.5", "--rf", "0", "--no-report"]) == 1
+    assert "this sweep writes" in capsys.readouterr().err
+    done = subprocess.run([str(ROOT / "scripts" / "report"), str(tmp_path / "missing.csv")], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 2 and "is not a file" in done.stderr
+
+
+def test_wrappers_have_help():
+    for script in ("sweep", "report"):
+        done = subprocess.run([str(ROOT / "scripts" / script), "--help"], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0 and "usage:" in done.stdout
+    assert sys.executable  # the wrappers run the venv's Python, like every other entry point
