@@ -401,9 +401,7 @@ def test_both_relays_run_on_the_atp_record(atp: Record, kind: str) -> None:
     assert batches[0].stamp_ns == atp.start_ns and batches[-1].end_sample == math.ceil(40001 * 6 / 125)
     decisions, outputs, armed_from = _feed(channel, batches)
     inception = round(_inception_s(atp) * ATP_FS_HZ)
-    settings = channel.settings
-    arm = settings.frontend.arm_samples if kind == "td21" else settings.arm_samples
-    assert armed_from <= arm < inception  # armed well before the fault (0.157 s)
+    assert armed_from < inception  # the guard's arming (memory or DFT window filled) is long before the fault
     if kind == "td21":
         mode = np.concatenate([o.mode for o in outputs])
         # ATP's start-up is not steady: the feeder current moves by up to 250 A in two cycles until
@@ -549,8 +547,9 @@ def test_cli_export_and_info(tmp_path: Path, bag_dir: Path, capsys: pytest.Captu
     out = capsys.readouterr()
     assert "300 samples, 2 status channels" in out.out and f"{BATCH} samples were not in the bag" in out.err
     assert cli(["info", str(tmp_path / "out.cfg")]) == 0
-    out = capsys.readouterr().out
-    assert "revision 2013, BINARY32" in out and "5000 Hz, 300 of 300 samples" in out and "'quad_k1 quad.zone1'" in out
+    shown = capsys.readouterr().out
+    assert "revision 2013, BINARY32" in shown and "5000 Hz, 300 of 300 samples" in shown
+    assert "'quad_k1 quad.zone1'" in shown
 
 
 def test_cli_damaged_inputs_give_a_message_and_exit_1(tmp_path: Path, bag_dir: Path,

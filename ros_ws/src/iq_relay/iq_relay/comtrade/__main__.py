@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
-from iq_relay.bag import BagError, CorruptBagError
+from iq_relay.bag import BagError
 
 from ._cfg import DATA_FORMATS, REVISIONS
-from ._errors import ComtradeError, TruncatedComtradeError
+from ._errors import ComtradeError
 from ._export import export_bag
 from ._reader import read_comtrade
 
@@ -42,17 +42,23 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _warn(problem: Exception) -> None:
+def _warn(problem: Exception | str) -> None:
     print(f"comtrade: warning: {problem}", file=sys.stderr)
 
 
-def _export(args: argparse.Namespace) -> int:
-    problems: list[CorruptBagError] = []
+def _damage_log() -> tuple[list[Exception], Callable[[Exception], None]]:
+    """What was damaged (for the exit code), and the callback that warns and keeps it."""
+    problems: list[Exception] = []
 
-    def damaged(problem: CorruptBagError) -> None:
+    def damaged(problem: Exception) -> None:
         problems.append(problem)
         _warn(problem)
 
+    return problems, damaged
+
+
+def _export(args: argparse.Namespace) -> int:
+    problems, damaged = _damage_log()
     result = export_bag(args.bag, args.out_stem, args.revision, args.data_format, on_damage=damaged)
     print(f"wrote {result.cfg_path} and {result.dat_path}: {result.n_samples} samples, "
           f"{len(result.status_names)} status channels ({', '.join(result.status_names) or 'no trips'})")
@@ -62,12 +68,7 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    problems: list[TruncatedComtradeError] = []
-
-    def damaged(problem: TruncatedComtradeError) -> None:
-        problems.append(problem)
-        _warn(problem)
-
+    problems, damaged = _damage_log()
     record = read_comtrade(args.cfg, on_damage=damaged)
     cfg = record.config
     start_s, start_ns = divmod(record.start_ns, 1_000_000_000)

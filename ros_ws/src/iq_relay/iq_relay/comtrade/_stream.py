@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -61,14 +62,14 @@ def parse_channel_map(text: str) -> ChannelMap:
     if absent:
         raise ComtradeError(f"channel map lacks {', '.join(absent)}; every one of {', '.join(PHASE_FIELDS)} "
                             "needs a channel")
-    scales: dict[str, float] = {}
+    mapped: dict[str, Any] = {name: values[name] for name in PHASE_FIELDS}
     for key in _SCALES:
         if key in values:
             try:
-                scales[key] = float(values[key])
+                mapped[key] = float(values[key])
             except ValueError:
                 raise ComtradeError(f"channel map {key}={values[key]!r} is not a number") from None
-    return ChannelMap(**{name: values[name] for name in PHASE_FIELDS}, **scales)
+    return ChannelMap(**mapped)
 
 
 def record_batches(record: Record, channel_map: ChannelMap, batch_size: int, *,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -82,12 +82,13 @@ def write_comtrade(path_stem: str | os.PathLike[str], *, station: str, device: s
         raise ComtradeError("a record needs at least one channel")
     _check_text("station", station)
     _check_text("device", device)
-    for c in [*analog, *status]:
+    channels: list[AnalogChannel | StatusChannel] = [*analog, *status]
+    for c in channels:
         _check_text("channel name", c.name, NAME_MAX)
         _check_text(f"channel {c.name!r} phase/ccbm", c.phase + c.ccbm)
     for c in analog:
         _check_text(f"channel {c.name!r} unit", c.unit)
-    lengths = {len(c.values) for c in [*analog, *status]}
+    lengths = {len(c.values) for c in channels}
     if len(lengths) != 1:
         raise ComtradeError(f"channels differ in length ({sorted(lengths)}); each needs one value per sample")
     (n,) = lengths
