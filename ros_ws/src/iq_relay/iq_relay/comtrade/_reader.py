@@ -1,9 +1,9 @@
 """Reading a record (any writer's, any rate) and resampling it to a relay's rate.
 
 The parser is ours, not the `comtrade` package's: a truncated .dat must give
-every whole sample before the cut and a report, where `comtrade` raises or
-reads garbage; the tests use `comtrade` as the independent check of what we
-write. Sample numbers and timestamps in the .dat are not used: with one rate
+every whole sample before the cut and a report, where `comtrade` 0.2.0 does
+not notice (it returns the cfg's sample count for a binary .dat cut to a
+sixth); the tests use `comtrade` as the independent check of what we write. Sample numbers and timestamps in the .dat are not used: with one rate
 and samp > 0 the times follow from the rate (clause 7.4.6 makes the
 timestamps non-critical then).
 """
