@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Protocol
@@ -29,6 +30,7 @@ __all__ = ["descriptor", "LabNode", "spin_until_done", "run_nodes", "EXIT_OK", "
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_INTERRUPTED = 130  # shell convention for "ended by SIGINT", after a clean shutdown
+DRAIN_S = 0.3  # at shutdown, callbacks already queued are served for this long before finish()
 
 
 class LabNode(Protocol):
@@ -99,6 +101,11 @@ def run_nodes(make_nodes: Callable[[], Sequence[Node]], argv: Sequence[str] | No
             traceback.print_exc()
         code = EXIT_FAILED
     finally:
+        # Drain: messages already delivered to this process (a recorder's last trips, a logger's last
+        # events) are handled before the nodes finish, so nothing received is dropped at shutdown.
+        drain_until = time.monotonic() + DRAIN_S
+        while nodes and rclpy.ok() and time.monotonic() < drain_until:
+            executor.spin_once(timeout_sec=0.02)
         for node in nodes:
             finish = getattr(node, "finish", None)
             if finish is not None:

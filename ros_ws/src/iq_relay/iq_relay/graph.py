@@ -56,6 +56,8 @@ class Relay:
     params: dict[str, Any] = field(default_factory=dict)
 
 
+PROGRESS_EVERY_MAX = 5  # batches between StreamProgress reports in max pacing (window: 20 batches)
+
 DEFAULT_RELAYS = (
     Relay("td21_time", "td21", {"criterion": "time"}),
     Relay("td21_threshold", "td21", {"criterion": "threshold"}),
@@ -82,16 +84,18 @@ def consumer_nodes(args: argparse.Namespace, out_dir: Path, relays: Sequence[Rel
     realtime = args.pacing == "realtime"
     nodes = []
     for r in relays:
-        # Stall supervision only where time is the wall clock; in max pacing the progress reports
-        # are the lockstep (every batch), in realtime only the start needs them (1 a second is plenty).
+        # Stall supervision only where time is the wall clock. In max pacing the progress reports are
+        # the lockstep: every 5 batches keeps 15 of the 20-batch window moving while cutting the
+        # producer's load (4 consumers × 1000 reports/s at every batch); in realtime only the start
+        # needs them.
         nodes.append(NodeSpec(r.relay_id, "iq_relay.nodes.relay", (r.kind,), params=dict(
             relay_id=r.relay_id, stall_timeout_s=0.1 if realtime else 0.0,
-            progress_every_batches=1000 if realtime else 1, **r.params), respawn=True))
+            progress_every_batches=1000 if realtime else PROGRESS_EVERY_MAX, **r.params), respawn=True))
     nodes.append(NodeSpec("comparison_logger", "iq_relay.nodes.logger", params=dict(
         out_dir=str(out_dir), exit_after_cases=1), ends_run=True))
     if args.record:
         nodes.append(NodeSpec("mcap_recorder", "iq_relay.nodes.recorder", params=dict(
-            output_dir=str(out_dir / "bag"), progress_every_batches=1000 if realtime else 1)))
+            output_dir=str(out_dir / "bag"), progress_every_batches=1000 if realtime else PROGRESS_EVERY_MAX)))
     return nodes
 
 

@@ -35,6 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=1.0, help="realtime pacing: × real time")
     p.add_argument("--channel-map", default="", help="COMTRADE: va=NAME,...,ic=NAME[,v_scale=K,i_scale=K]")
     p.add_argument("--sample-rate", type=float, default=5000.0, help="COMTRADE: relay rate to resample to, Hz")
+    p.add_argument("--batch-samples", type=int, default=0,
+                   help="join recorded batches into messages of N samples (0: as recorded); decisions do not change")
     p.add_argument("--record", action="store_true", help="record the replay to OUT/bag")
     p.add_argument("--single-process", action="store_true", help="all nodes in this process on one executor")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: out/replay_<time>)")
@@ -49,6 +51,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.path.suffix.lower() == ".cfg" and not args.channel_map:
         print("replay: a COMTRADE record needs --channel-map va=...,vb=...,vc=...,ia=...,ib=...,ic=...", file=sys.stderr)
         return 2
+    if args.batch_samples < 0:
+        print(f"replay: --batch-samples must be >= 0, got {args.batch_samples}", file=sys.stderr)
+        return 2
     if not args.rate > 0:
         print(f"replay: --rate must be > 0, got {args.rate}", file=sys.stderr)
         return 2
@@ -58,7 +63,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         replay = NodeSpec("replay", "iq_relay.nodes.replay", params=dict(
             path=str(args.path.resolve()), pacing=args.pacing, rate=args.rate, lockstep_consumers=consumers(args),
-            channel_map=args.channel_map, sample_rate_hz=args.sample_rate), ends_run=True)
+            channel_map=args.channel_map, sample_rate_hz=args.sample_rate, batch_samples=args.batch_samples),
+            ends_run=True)
         code = run([replay, *consumer_nodes(args, out_dir.resolve())], args.single_process)
     finally:
         if claim is not None:

@@ -45,6 +45,7 @@ class ComparisonLogger(Node):
             description="a relay whose RelayState stops for this long while others go on is out of service"))
         self._outage_timeout_s = float(self.get_parameter("outage_timeout_s").value)
         self._last_state: dict[str, tuple[float, int]] = {}  # relay: (monotonic s, sample) of its last state
+        self._state_interval: dict[str, float] = {}  # relay: its usual time between states (running mean)
         self._down: dict[str, int] = {}  # relay: sample of its last state before the outage
         self.outages: list[dict[str, Any]] = []
         self.out_dir = Path(self.get_parameter("out_dir").value)
@@ -101,7 +102,11 @@ class ComparisonLogger(Node):
             self.outages.append(outage)
             self.get_logger().warning(f"relay {msg.relay_id} back in service: {outage}")
             write_json(self.out_dir / "outages.json", self.outages)
-        self._last_state[msg.relay_id] = (time.monotonic(), int(msg.sample))
+        now = time.monotonic()
+        if msg.relay_id in self._last_state:
+            gap = now - self._last_state[msg.relay_id][0]
+            self._state_interval[msg.relay_id] = 0.9 * self._state_interval.get(msg.relay_id, gap) + 0.1 * gap
+        self._last_state[msg.relay_id] = (now, int(msg.sample))
 
     def _check_outages(self) -> None:
         if not self._last_state:
@@ -109,8 +114,10 @@ class ComparisonLogger(Node):
         now = time.monotonic()
         newest = max(t for t, _ in self._last_state.values())
         for relay, (t, sample) in self._last_state.items():
-            # Out of service: silent while the others still report (not the end of the stream).
-            if relay not in self._down and now - t > self._outage_timeout_s and now - newest < self._outage_timeout_s:
+            # Out of service: silent for much longer than it usually is, while the others still
+            # report (so not the end of the stream, nor a relay that reports rarely).
+            limit = max(self._outage_timeout_s, 5.0 * self._state_interval.get(relay, 0.0))
+            if relay not in self._down and now - t > limit and now - newest < limit:
                 self._down[relay] = sample
                 self.get_logger().error(f"relay {relay} out of service: no state since sample {sample}")
 

@@ -45,14 +45,54 @@ class ReplayItem:
     n_samples: int = 0
 
 
-def bag_items(path: Path, damage: list[str]) -> Iterator[ReplayItem]:
-    """The sampled values and fault events of a bag, in log-time order; damage notes go to `damage`."""
+def bag_items(path: Path, damage: list[str], batch_samples: int = 0) -> Iterator[ReplayItem]:
+    """The sampled values and fault events of a bag, in log-time order; damage notes go to `damage`.
+
+    batch_samples > 0 joins consecutive batches into messages of that many samples (the relay
+    cores decide the same however the stream is cut), which makes a fast replay cheaper per
+    sample; 0 publishes the recorded messages byte for byte.
+    """
+    pending: list[SampledValues] = []
     for record in read_bag(path, on_damage=lambda exc: damage.append(str(exc))):
         if record.topic == topics.SAMPLED_VALUES:
             msg = deserialize_message(record.data, SampledValues)
-            yield ReplayItem(record.topic, record.data, int(msg.first_sample), len(msg.va))
+            if batch_samples <= 0:
+                yield ReplayItem(record.topic, record.data, int(msg.first_sample), len(msg.va))
+                continue
+            if pending and not _continues(pending, msg):
+                yield _joined(pending)
+                pending = []
+            pending.append(msg)
+            if sum(len(m.va) for m in pending) >= batch_samples:
+                yield _joined(pending)
+                pending = []
         elif record.topic == topics.FAULT_EVENTS:
+            if pending:
+                yield _joined(pending)
+                pending = []
             yield ReplayItem(record.topic, record.data)
+    if pending:
+        yield _joined(pending)
+
+
+def _continues(pending: list[SampledValues], msg: SampledValues) -> bool:
+    """Only a seamless continuation may be joined: a gap, a change of stream or quality stays visible."""
+    last = pending[-1]
+    return (msg.first_sample == last.first_sample + len(last.va) and msg.sv_id == last.sv_id
+            and msg.conf_rev == last.conf_rev and msg.sample_rate_hz == last.sample_rate_hz
+            and msg.quality == last.quality)
+
+
+def _joined(msgs: list[SampledValues]) -> ReplayItem:
+    out = SampledValues(sv_id=msgs[0].sv_id, conf_rev=msgs[0].conf_rev, first_sample=msgs[0].first_sample,
+                        sample_rate_hz=msgs[0].sample_rate_hz, smp_synch=msgs[0].smp_synch, quality=msgs[0].quality)
+    out.header = msgs[0].header
+    for name in ("va", "vb", "vc", "ia", "ib", "ic"):
+        joined = getattr(msgs[0], name)
+        for m in msgs[1:]:
+            joined.extend(getattr(m, name))
+        setattr(out, name, joined)
+    return ReplayItem(topics.SAMPLED_VALUES, bytes(serialize_message(out)), int(out.first_sample), len(out.va))
 
 
 def comtrade_items(path: Path, channel_map: str, sample_rate_hz: float, batch_size: int,
@@ -89,6 +129,8 @@ _PARAMETERS: tuple[tuple[str, Any, Any], ...] = (
     ("channel_map", "", descriptor("COMTRADE: va=NAME,vb=...,ic=NAME[,v_scale=..,i_scale=..]")),
     ("sample_rate_hz", 5000.0, descriptor("COMTRADE: the relay rate to resample to (Hz)", 1000.0, 100000.0)),
     ("batch_size", 5, descriptor("COMTRADE: samples per message", 1, 10000, integer=True)),
+    ("batch_samples", 0, descriptor("bag: join recorded batches into messages of this many samples (0: as recorded)",
+                                    0, 100000, integer=True)),
 )
 
 
@@ -108,7 +150,7 @@ class ReplayNode(Node):
             self._items = comtrade_items(path, p["channel_map"], float(p["sample_rate_hz"]), int(p["batch_size"]),
                                          self.damage)
         else:
-            self._items = bag_items(path, self.damage)
+            self._items = bag_items(path, self.damage, int(p["batch_samples"]))
         self._p = p
         self._pending: ReplayItem | None = None
         self._held_end: bytes | None = None  # the case end, announced once the consumers are through
@@ -132,10 +174,11 @@ class ReplayNode(Node):
             self._exhausted = self._pending is None
         return self._pending
 
-    def _make_pacer(self, fs: float) -> StreamPacer:
+    def _make_pacer(self, fs: float, batch_samples: int) -> StreamPacer:
         p = self._p
         pacer = StreamPacer(p["pacing"], fs, frozenset(p["lockstep_consumers"]), rate=float(p["rate"]),
-                            window_samples=int(p["window_batches"]) * 5, start_timeout_s=float(p["start_timeout_s"]))
+                            window_samples=int(p["window_batches"]) * batch_samples,
+                            start_timeout_s=float(p["start_timeout_s"]))
         for consumer, sample in self._progress_seen:
             pacer.on_progress(consumer, sample)
         return pacer
@@ -153,7 +196,7 @@ class ReplayNode(Node):
                 continue
             if self.pacer is None:
                 fs = deserialize_message(item.data, SampledValues).sample_rate_hz
-                self.pacer = self._make_pacer(fs)
+                self.pacer = self._make_pacer(fs, item.n_samples)
             if self.pacer.started_ns is None:
                 if not self.pacer.ready(self._sv_pub.get_subscription_count()):
                     return
@@ -188,8 +231,13 @@ class ReplayNode(Node):
 
     def finish(self) -> None:
         self.get_logger().info(f"replayed {self.batches_sent} batches")
-        print(json.dumps({"node": self.get_name(), "replayed_batches": self.batches_sent, "damage": self.damage}),
-              flush=True)
+        report: dict[str, Any] = {"node": self.get_name(), "replayed_batches": self.batches_sent, "damage": self.damage}
+        if self.pacer is not None and self.pacer.started_ns is not None and self._finished_at is not None:
+            # Speed of the stream itself, from the first batch out to the last consumer through it.
+            stream_s = (self._end_sample - self.pacer.origin_sample) / self.pacer.sample_rate_hz
+            wall_s = self._finished_at - self.pacer.started_ns / 1e9
+            report.update(stream_s=stream_s, wall_s=round(wall_s, 3), x_realtime=round(stream_s / wall_s, 1))
+        print(json.dumps(report), flush=True)
         if self.pacer is not None and self.pacer.pacing == "realtime":
             print(json.dumps({"node": self.get_name(), "departures": lateness_stats(self.departures, self.pacer)}),
                   flush=True)
