@@ -16,7 +16,7 @@ import datetime as _dt
 import json
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -167,16 +167,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     stamp = _dt.datetime.now().strftime("%Y%m%d_%H%M%S")
     out_dir = args.out or Path("out") / f"{stamp}_{args.source}_{args.fault}_m{args.mf:g}_r{args.rf:g}"
+    return run_in_own_domain("run", out_dir, lambda: default_graph(args, out_dir.resolve()), args.single_process,
+                             args.report_cpu)
+
+
+def run_in_own_domain(label: str, out_dir: Path, make: Callable[[], Sequence[NodeSpec]], single_process: bool,
+                      report_cpu: bool = False) -> int:
+    """Run a graph on a free ROS domain (unless ROS_DOMAIN_ID is set) and say where its files are."""
     out_dir.mkdir(parents=True, exist_ok=True)
     claim = None if "ROS_DOMAIN_ID" in os.environ else claim_domain()
-    print(f"run: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, output in {out_dir}", file=sys.stderr, flush=True)
+    print(f"{label}: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, output in {out_dir}", file=sys.stderr, flush=True)
     try:
-        nodes = default_graph(args, out_dir.resolve())
-        code = run(nodes, args.single_process, args.report_cpu)
+        code = run(make(), single_process, report_cpu)
     finally:
         if claim is not None:
             claim.release()
-    print(f"run: files in {out_dir}: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), file=sys.stderr)
+    print(f"{label}: files in {out_dir}: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), file=sys.stderr)
     return code
 
 

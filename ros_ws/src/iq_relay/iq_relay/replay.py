@@ -13,13 +13,11 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from grid_sim.domains import claim_domain
-from iq_relay.graph import NodeSpec, consumer_nodes, consumers, run
+from iq_relay.graph import NodeSpec, consumer_nodes, consumers, run_in_own_domain
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,19 +56,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"replay: --rate must be > 0, got {args.rate}", file=sys.stderr)
         return 2
     out_dir = args.out or Path("out") / f"replay_{_dt.datetime.now():%Y%m%d_%H%M%S}"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    claim = None if "ROS_DOMAIN_ID" in os.environ else claim_domain()
-    try:
-        replay = NodeSpec("replay", "iq_relay.nodes.replay", params=dict(
-            path=str(args.path.resolve()), pacing=args.pacing, rate=args.rate, lockstep_consumers=consumers(args),
-            channel_map=args.channel_map, sample_rate_hz=args.sample_rate, batch_samples=args.batch_samples),
-            ends_run=True)
-        code = run([replay, *consumer_nodes(args, out_dir.resolve())], args.single_process)
-    finally:
-        if claim is not None:
-            claim.release()
-    print(f"replay: files in {out_dir}: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), file=sys.stderr)
-    return code
+    replay = NodeSpec("replay", "iq_relay.nodes.replay", params=dict(
+        path=str(args.path.resolve()), pacing=args.pacing, rate=args.rate, lockstep_consumers=consumers(args),
+        channel_map=args.channel_map, sample_rate_hz=args.sample_rate, batch_samples=args.batch_samples),
+        ends_run=True)
+    return run_in_own_domain("replay", out_dir, lambda: [replay, *consumer_nodes(args, out_dir.resolve())],
+                             args.single_process)
 
 
 if __name__ == "__main__":
