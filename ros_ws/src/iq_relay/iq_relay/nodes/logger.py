@@ -113,11 +113,12 @@ class ComparisonLogger(Node):
             return
         now = time.monotonic()
         newest = max(t for t, _ in self._last_state.values())
+        furthest = max(k for _, k in self._last_state.values())
         for relay, (t, sample) in self._last_state.items():
-            # Out of service: silent for much longer than it usually is, while the others still
-            # report (so not the end of the stream, nor a relay that reports rarely).
+            # Out of service: silent for much longer than it usually is while the others still report,
+            # and left behind by them in the stream (not the end of the stream, nor a rare reporter).
             limit = max(self._outage_timeout_s, 5.0 * self._state_interval.get(relay, 0.0))
-            if relay not in self._down and now - t > limit and now - newest < limit:
+            if relay not in self._down and now - t > limit and now - newest < limit and sample < furthest:
                 self._down[relay] = sample
                 self.get_logger().error(f"relay {relay} out of service: no state since sample {sample}")
 
