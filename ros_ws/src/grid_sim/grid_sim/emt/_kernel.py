@@ -46,7 +46,9 @@ def _event(events: np.ndarray, ist: np.ndarray, kind: int, pole: int, n: int) ->
         ist[I_NEVENTS] = k + 1
 
 
-@numba.njit(cache=True)
+# fastmath lets LLVM vectorise the FIR and nodal-solution reductions (reassociated sums); the
+# code stays deterministic, so chunked runs are still bit-identical.
+@numba.njit(cache=True, fastmath=True)
 def advance(n_out: int, out: np.ndarray, net: tuple, st: tuple, ci: np.ndarray, cf: np.ndarray,
             gp: np.ndarray, fir_h: np.ndarray, pole_arm: np.ndarray) -> None:
     """Run internal steps until n_out more output samples are written to out[:n_out]."""
@@ -218,19 +220,21 @@ def advance(n_out: int, out: np.ndarray, net: tuple, st: tuple, ci: np.ndarray, 
             gfm_plant(gp, gz, i_o)
 
         # Anti-alias FIR and decimation; the run is `delay` steps ahead of the output.
+        # The ring is stored twice over (slot and slot + ntaps), so the latest ntaps values are
+        # always one contiguous window and the filter needs no index wrapping.
         slot = c % ntaps
         for p in range(3):
-            fir_buf[p, slot] = v[p]
-            fir_buf[3 + p, slot] = i_br[p]
-            fir_buf[6 + p, slot] = i_src[p]
-            fir_buf[9 + p, slot] = i_flt[p]
+            fir_buf[p, slot] = fir_buf[p, slot + ntaps] = v[p]
+            fir_buf[3 + p, slot] = fir_buf[3 + p, slot + ntaps] = i_br[p]
+            fir_buf[6 + p, slot] = fir_buf[6 + p, slot + ntaps] = i_src[p]
+            fir_buf[9 + p, slot] = fir_buf[9 + p, slot + ntaps] = i_flt[p]
         ist[I_STEP] = c + 1
         lag = n - delay
         if lag >= 0 and lag % k_dec == 0:
             for ch in range(fir_buf.shape[0]):
                 acc = 0.0
                 for tap in range(ntaps):
-                    acc += fir_h[tap] * fir_buf[ch, (c - tap) % ntaps]
+                    acc += fir_h[tap] * fir_buf[ch, slot + 1 + tap]
                 out[produced, ch] = acc
             produced += 1
             ist[I_NOUT] += 1

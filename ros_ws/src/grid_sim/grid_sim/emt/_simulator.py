@@ -104,7 +104,7 @@ class Simulator:
         self._ist = np.zeros(5, dtype=np.int64)
         self._events = np.zeros((_MAX_EVENTS, 3), dtype=np.int64)
         self._st = (self._ist, st0["rl_u"], st0["rl_i"], st0["cap_v"], st0["cap_i"], st0["berg_buf"],
-                    st0["i_br_prev"], np.zeros((K.N_CHANNELS, fir.size)), self._events, gz, gr)
+                    st0["i_br_prev"], np.zeros((K.N_CHANNELS, 2 * fir.size)), self._events, gz, gr)
         self._net = net.kernel_tuple()
         self._ci = np.array([n_start, n_inc, k, delay, int(sc.fault_type != "none"),
                              int(sc.source_step is not None), kind, fir.size], dtype=np.int64)

@@ -100,9 +100,12 @@ class GfmParameters:
     # 100 rad/s filter puts its crossover near 0.7 krad/s, below the voltage loop.
     omega_vi: float = 100.0
     # GFM2's separate negative-sequence voltage regulation: a second integrator of the
-    # voltage error in the dq− frame (a resonant term at −50 Hz), with the positive
-    # integrator's gain so both sequences see the same loop; the proportional part is shared.
+    # voltage error in the dq− frame (a resonant term at −50 Hz); the proportional part is
+    # shared. Its gain is 0.3 of the positive integrator's: at the full gain it and the
+    # virtual impedance's filtered |i|² beat into a ±5 % swing of the limited current in a
+    # bolted fault (measured); at 0.3 the current settles within 2 %.
     negative_sequence: bool = False
+    negative_gain_ratio: float = 0.3
 
     def k_p_current(self, omega_base: float) -> float:
         return self.l_f_pu / omega_base * self.omega_c
@@ -195,7 +198,7 @@ def gfm_arrays(kind: int, params: GfmParameters, system: TestSystem, op: Operati
     p[P_KFFI] = params.k_ffi
     p[P_XR] = math.tan(system.line_angle_rad)
     p[P_WB], p[P_TC], p[P_NCTRL], p[P_VB], p[P_IB] = wb, t_c, n_ctrl, v_b, i_b
-    p[P_KIN] = k_iv if params.negative_sequence else 0.0
+    p[P_KIN] = params.negative_gain_ratio * k_iv if params.negative_sequence else 0.0
     p[P_AD:P_AD + 4] = m[:2, :2].ravel()
     p[P_BD:P_BD + 4] = m[:2, 2:].ravel()
 

@@ -1,0 +1,52 @@
+"""Benchmark of the EMT core: real-time factor of one case and wall time of the SPEC's 162-case matrix.
+
+Prints JSON lines. Run as `scripts/bench sim` (or this file with the project's Python).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "ros_ws" / "src" / "grid_sim"))
+
+from grid_sim.emt import Scenario, simulate, simulate_many  # noqa: E402
+
+M_F = (0.2, 0.45, 0.5, 0.6, 0.7, 0.75, 0.81, 0.9, 0.99)  # SPEC §1 fault matrix
+R_F = (0.0, 2.0, 5.0, 8.0, 10.0, 15.0)
+
+
+def _one_case(source: str) -> dict:
+    sc = Scenario(source=source, fault_type="ABCG", m_f=0.7, r_f_ohm=5.0, prefault_s=0.2, duration_s=0.5)
+    simulate(sc)  # JIT cache load / compile outside the timing
+    best = min(_timed(lambda: simulate(sc)) for _ in range(3))
+    # The run-in (run_in_s) and the filter look-ahead are simulated too but not counted.
+    return dict(benchmark="sim.one_case", source=source, simulated_s=sc.duration_s, wall_s=round(best, 4),
+                realtime_factor=round(sc.duration_s / best, 1), goal_realtime_factor=20.0)
+
+
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+def _matrix(workers: int) -> dict:
+    cases = [Scenario(source=s, fault_type="ABCG", m_f=m, r_f_ohm=r, prefault_s=0.2, duration_s=0.5)
+             for s in ("SG", "GFM1", "GFM2") for m in M_F for r in R_F]
+    wall = _timed(lambda: simulate_many(cases, workers=workers))
+    return dict(benchmark="sim.matrix_162", cases=len(cases), workers=workers, wall_s=round(wall, 2),
+                goal_wall_s=30.0, simulated_s_per_case=0.5)
+
+
+def main() -> None:
+    for source in ("SG", "GFM1", "GFM2"):
+        print(json.dumps(_one_case(source)), flush=True)
+    print(json.dumps(_matrix(os.cpu_count() or 1)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
