@@ -52,7 +52,7 @@ class Scenario:
     trip_s: float | None = None  # scripted trip command time; None: only Simulator.trip() trips
     system: TestSystem = field(default=DEFAULT_SYSTEM)
     dt_max_s: float = 10e-6  # largest internal step; the step used divides 1/sample_rate_hz
-    run_in_s: float = 0.1  # simulated before t = 0 and discarded (see Simulator)
+    run_in_s: float = 0.04  # simulated before t = 0 and discarded (see Simulator)
     source_step: SourceStep | None = None  # SG only: the SPEC §5 validation case
 
     def __post_init__(self) -> None:

@@ -4,7 +4,7 @@ How the output starts in steady state: every state (line histories over the
 travel time, branch currents, the GFM's filter and controller states, its droop
 references) is initialised from the load flow of grid_sim.system at the SPEC
 operating point, so the discrete model starts within ~1e-4 of its own steady
-state; a run-in (Scenario.run_in_s, default 0.1 s, 5 cycles) plus the
+state; a run-in (Scenario.run_in_s, default 0.04 s, 2 cycles) plus the
 anti-alias filter's half-length is simulated before t_s = 0 and discarded, so
 what is left of that mismatch has decayed before the first output sample.
 """
