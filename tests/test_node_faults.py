@@ -46,7 +46,6 @@ def test_killed_relay_is_restarted_rearms_and_trips_and_the_outage_is_logged(tmp
     finally:
         if graph.poll() is None:
             graph.kill()
-    Path("/tmp/node_faults_err.log").write_text(err)
     assert graph.returncode == 0, err[-3000:]
     assert "td21_time ended with exit code -9; restarting it" in err
     rows = {(r["relay"], r["element"]): r for r in json.loads((tmp_path / "comparison.json").read_text())}
