@@ -6,7 +6,10 @@ import json
 import os
 import subprocess
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+
+from grid_sim.domains import claim_domain
 
 
 def start(module: str, *args: str, env: Mapping[str, str] | None = None) -> subprocess.Popen[str]:
@@ -23,6 +26,21 @@ def finish(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> tuple[int, s
         out, err = proc.communicate()
         raise AssertionError(f"{proc.args} did not end within {timeout_s} s\nstdout:\n{out}\nstderr:\n{err}")
     return proc.returncode, out, err
+
+
+@contextmanager
+def own_domain() -> Iterator[dict[str, str]]:
+    """A ROS domain of its own for one graph run: nothing of an earlier run can talk into it."""
+    claim = claim_domain(export=False)
+    try:
+        yield {**os.environ, "ROS_DOMAIN_ID": str(claim.domain_id)}
+    finally:
+        claim.release()
+
+
+def run_on_own_domain(argv: Sequence[str], timeout_s: float = 240.0) -> subprocess.CompletedProcess[str]:
+    with own_domain() as env:
+        return subprocess.run(list(argv), capture_output=True, text=True, timeout=timeout_s, env=env)
 
 
 def last_json(stdout: str) -> dict:

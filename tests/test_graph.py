@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import subprocess
 import sys
+
+from _procs import run_on_own_domain
 from pathlib import Path
 
 import numpy as np
@@ -22,8 +24,7 @@ SV, TRIPS, EVENTS = "/bus1/sampled_values", "/relays/trips", "/grid_sim/fault_ev
 
 
 def run_graph(out: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    run = subprocess.run([sys.executable, "-m", "iq_relay.graph", "--out", str(out), *args],
-                         capture_output=True, text=True, timeout=240)
+    run = run_on_own_domain([sys.executable, "-m", "iq_relay.graph", "--out", str(out), *args])
     assert run.returncode == 0, f"graph exited {run.returncode}\nstdout:\n{run.stdout}\nstderr:\n{run.stderr[-4000:]}"
     return run
 

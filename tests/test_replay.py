@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from _procs import run_on_own_domain
+
 from iq_relay.bag import decode_message, read_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -26,7 +28,7 @@ def trips(bag: Path) -> list[tuple]:
 
 
 def run(*argv: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", *argv], capture_output=True, text=True, timeout=240)
+    return run_on_own_domain([sys.executable, "-m", *argv])
 
 
 @pytest.fixture(scope="module")

@@ -57,7 +57,8 @@ _PARAMETERS: tuple[tuple[str, Any, ParameterDescriptor], ...] = (
                                              "for them to be ready; max pacing also for their progress)")),
     ("window_batches", 20, descriptor("max pacing: batches in flight beyond the slowest consumer", 1, 1000,
                                        integer=True)),
-    ("start_timeout_s", 30.0, descriptor("how long to wait for the consumers before failing (s)", 0.0, 3600.0)),
+    # Generous: on a fresh machine every node process compiles its numba kernels once (tens of seconds on 2 cores).
+    ("start_timeout_s", 120.0, descriptor("how long to wait for the consumers before failing (s)", 0.0, 3600.0)),
     ("closed_loop", True, descriptor("trips from accepted relays open the simulated breaker")),
     ("breaker_time_s", 0.04, descriptor("trip command to contact separation (s)", 0.0, 10.0)),
     ("trip_relays", [""], descriptor("relay ids whose trips the breaker accepts (empty: none)")),

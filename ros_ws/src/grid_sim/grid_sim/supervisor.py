@@ -9,6 +9,7 @@ the first failing code. No ROS import.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import signal
@@ -34,8 +35,18 @@ class ProcessSpec:
     respawn: bool = False
 
 
-def python_module(name: str, module: str, *args: str, ends_run: bool = True) -> ProcessSpec:
-    return ProcessSpec(name, [sys.executable, "-m", module, *args], ends_run=ends_run)
+def _die_with_parent() -> None:
+    """In the child, before exec: get SIGTERM when the supervisor dies, however it dies (Linux
+    prctl PR_SET_PDEATHSIG), so that no node outlives its run and talks into the next one."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
+
+
+def _spawn(spec: ProcessSpec) -> subprocess.Popen[bytes]:
+    # Own process group: a Ctrl-C in the terminal reaches only the supervisor, which
+    # then stops the children in order instead of all of them racing at once.
+    return subprocess.Popen(list(spec.argv), env={**os.environ, **spec.env}, start_new_session=True,
+                            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -62,10 +73,7 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
     procs: dict[str, subprocess.Popen[bytes]] = {}
     try:
         for spec in specs:
-            # Own process group: a Ctrl-C in the terminal reaches only the supervisor, which
-            # then stops the children in order instead of all of them racing at once.
-            procs[spec.name] = subprocess.Popen(list(spec.argv), env={**os.environ, **spec.env},
-                                                start_new_session=True)
+            procs[spec.name] = _spawn(spec)
         enders = [spec.name for spec in specs if spec.ends_run]
         started = time.monotonic()
         polls = 0
@@ -76,8 +84,7 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
                 if by_name[n].respawn and p.poll() is not None:
                     print(f"supervisor: {n} ended with exit code {p.returncode}; restarting it", file=sys.stderr,
                           flush=True)
-                    procs[n] = subprocess.Popen(list(by_name[n].argv), env={**os.environ, **by_name[n].env},
-                                                start_new_session=True)
+                    procs[n] = _spawn(by_name[n])
                     restarts[n] = restarts.get(n, 0) + 1
             if report_cpu and polls % 20 == 0:  # about once a second: the last reading before each ends
                 for n, p in procs.items():

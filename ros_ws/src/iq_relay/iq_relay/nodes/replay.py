@@ -125,7 +125,7 @@ _PARAMETERS: tuple[tuple[str, Any, Any], ...] = (
     ("rate", 1.0, descriptor("realtime pacing: × real time", 0.001, 1000.0)),
     ("lockstep_consumers", [""], descriptor("node names whose StreamProgress gates the stream")),
     ("window_batches", 20, descriptor("max pacing: batches in flight beyond the slowest consumer", 1, 1000, integer=True)),
-    ("start_timeout_s", 30.0, descriptor("how long to wait for the consumers (s)", 0.0, 3600.0)),
+    ("start_timeout_s", 120.0, descriptor("how long to wait for the consumers (s); see grid_sim.node", 0.0, 3600.0)),
     ("channel_map", "", descriptor("COMTRADE: va=NAME,vb=...,ic=NAME[,v_scale=..,i_scale=..]")),
     ("sample_rate_hz", 5000.0, descriptor("COMTRADE: the relay rate to resample to (Hz)", 1000.0, 100000.0)),
     ("batch_size", 5, descriptor("COMTRADE: samples per message", 1, 10000, integer=True)),
