@@ -109,7 +109,8 @@ class ComparisonLogger(Node):
         self._last_state[msg.relay_id] = (now, int(msg.sample))
 
     def _check_outages(self) -> None:
-        if not self._last_state:
+        # After the case's end every relay falls silent: that is not an outage.
+        if not self._last_state or self._case is None or self._closing_at is not None:
             return
         now = time.monotonic()
         newest = max(t for t, _ in self._last_state.values())
