@@ -108,6 +108,8 @@ class McapRecorder(Node):
         self._progress_every = int(every)
         self._progress_pub = self.create_publisher(StreamProgress, lab_topics.STREAM_PROGRESS, lab_topics.EVENTS_QOS)
         self._sv_batches = 0
+        self._next_sample, self._reported, self._sv_id = 0, -1, ""
+        self.create_timer(0.02, self._flush_progress)
         self._wanted = {t if t.startswith("/") else "/" + t for t in topics}
         self._bag = BagWriter(Path(out or _default_bag_dir()))
         self._recording: dict[str, object] = {}  # topic: its raw subscription (not Node._subscriptions)
@@ -180,10 +182,17 @@ class McapRecorder(Node):
             batch = deserialize_message(data, SampledValues)
             gaps.observe(batch.first_sample, len(batch.va))
             self._sv_batches += 1
+            self._next_sample, self._sv_id = batch.first_sample + len(batch.va), batch.sv_id
             if self._progress_every and self._sv_batches % self._progress_every == 0:
-                self._publish_progress(batch.first_sample + len(batch.va), batch.sv_id)
+                self._publish_progress(self._next_sample, batch.sv_id)
+
+    def _flush_progress(self) -> None:
+        """Progress not yet reported goes out (a producer in max pacing waits for the stream's end)."""
+        if self._progress_every and self._next_sample > self._reported:
+            self._publish_progress(self._next_sample, self._sv_id)
 
     def _publish_progress(self, next_sample: int, sv_id: str = "") -> None:
+        self._reported = next_sample
         msg = StreamProgress(consumer=self.get_name(), sv_id=sv_id, next_sample=next_sample)
         if self._latest_stamp_ns is not None:
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self._latest_stamp_ns, 1_000_000_000)

@@ -108,6 +108,7 @@ class RelayNode(Node):
         self._fs = self.channel.settings.fs_hz
         self._sv_id = ""
         self._next_sample = 0
+        self._reported = -1
         self._batches = 0
         self._blocked, self._reason = True, "no data yet"
         self.trips_published = 0
@@ -191,12 +192,17 @@ class RelayNode(Node):
             header.stamp.sec, header.stamp.nanosec = split_ns(self._epoch_ns + sample_offset_ns(sample, self._fs))
 
     def _publish_progress(self) -> None:
+        self._reported = self._next_sample
         msg = StreamProgress(consumer=self.get_name(), sv_id=self._sv_id, next_sample=self._next_sample)
         self._stamp(msg.header, max(self._next_sample - 1, 0))
         self._progress_pub.publish(msg)
 
     # --- supervision ------------------------------------------------------------------------------
     def _check_stall(self) -> None:
+        # Progress not yet reported (the stream paused or ended between two reports) goes out now:
+        # a producer in max pacing waits for it, and the end of a stream is rarely on a report.
+        if self._common["report_progress"] and self._next_sample > self._reported:
+            self._publish_progress()
         reason = self.channel.check_stall(time.monotonic())
         if reason is not None:
             self._set_blocked(True, reason)
