@@ -71,3 +71,12 @@ def batch_slices(n: int, cuts: list[int]) -> list[slice]:
     """Slices cutting range(n) at the given points (duplicates and out-of-range points ignored)."""
     edges = [0] + sorted({c for c in cuts if 0 < c < n}) + [n]
     return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def stream_in_chunks(step, settings, state, v: np.ndarray, i: np.ndarray, cuts: list[int]) -> list:
+    """Run a functional element core (td21_step, quad_step) over v, i cut at `cuts`; its outputs, in order."""
+    outputs = []
+    for s in batch_slices(len(v), cuts):
+        out, state = step(settings, state, v[s], i[s])
+        outputs.append(out)
+    return outputs

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from _relay_signals import balanced_fault_waveforms, batch_slices
+from _relay_signals import balanced_fault_waveforms, batch_slices, stream_in_chunks
 from grid_sim.system import DEFAULT_SYSTEM
 from iq_relay.core import (InputError, QuadElement, QuadSettings, iq_network, prefault, quad_initial_state,
                            quad_step, zone_contains)
@@ -125,11 +125,8 @@ FAULT = balanced_fault_waveforms(S, m_f=0.6, r_f_ohm=2.0, t_fault_s=0.0613, t_en
 @given(cuts=st.lists(st.integers(1, len(FAULT.t_s) - 1), max_size=15))
 def test_chunk_invariance(cuts):
     whole, _ = quad_step(Q, quad_initial_state(Q), FAULT.v, FAULT.i)
-    state, parts, events = quad_initial_state(Q), [], []
-    for s in batch_slices(len(FAULT.t_s), cuts):
-        out, state = quad_step(Q, state, FAULT.v[s], FAULT.i[s])
-        parts.append(out)
-        events += out.events
+    parts = stream_in_chunks(quad_step, Q, quad_initial_state(Q), FAULT.v, FAULT.i, cuts)
+    events = [e for p in parts for e in p.events]
     for name in ("voltage_phasors", "current_phasors", "apparent_impedance"):
         np.testing.assert_array_equal(np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name))
     for zone in ("zone1", "zone2"):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from _relay_signals import balanced_fault_waveforms, batch_slices
+from _relay_signals import balanced_fault_waveforms, batch_slices, stream_in_chunks
 from grid_sim.system import DEFAULT_SYSTEM
 from iq_relay.core import LOOPS, MODE_EXPIRED, InputError, TD21Element, TD21Settings, td21_initial_state, td21_step
 from iq_relay.core._td21 import running_sum_initial_state, running_sum_step
@@ -116,11 +116,8 @@ FAULT = balanced_fault_waveforms(S, m_f=0.7, t_fault_s=0.0613, t_end_s=0.16)
 @given(cuts=st.lists(st.integers(1, len(FAULT.t_s) - 1), max_size=15))
 def test_chunk_invariance(cuts):
     whole, _ = td21_step(SETTINGS, td21_initial_state(SETTINGS), FAULT.v, FAULT.i)
-    state, parts, events = td21_initial_state(SETTINGS), [], []
-    for s in batch_slices(len(FAULT.t_s), cuts):
-        out, state = td21_step(SETTINGS, state, FAULT.v[s], FAULT.i[s])
-        parts.append(out)
-        events += out.events
+    parts = stream_in_chunks(td21_step, SETTINGS, td21_initial_state(SETTINGS), FAULT.v, FAULT.i, cuts)
+    events = [e for p in parts for e in p.events]
     for name in ("psi_op", "psi_rst", "running_sum", "mode"):
         np.testing.assert_array_equal(np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name))
     for c in ("time", "threshold"):
