@@ -34,12 +34,12 @@ from grid_sim import topics
 from grid_sim.emt import Scenario, ScenarioError, Simulator
 from grid_sim.pacing import StreamPacer, lateness_stats
 from grid_sim.runtime import descriptor, run_nodes
+from grid_sim.system import ZONE1_REACH
 from grid_sim.timebase import epoch_now_ns, sample_stamp_ns, split_ns
 from iq_msgs.msg import FaultEvent, SampledValues, StreamProgress, Trip
 
 __all__ = ["GridSimNode", "main"]
 
-ZONE1_REACH = 0.8  # SPEC §1: zone 1 of both relays; the case's "expected" is judged against it
 
 
 _PARAMETERS: tuple[tuple[str, Any, ParameterDescriptor], ...] = (

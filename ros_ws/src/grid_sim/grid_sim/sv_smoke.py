@@ -16,11 +16,12 @@ from rclpy.node import Node
 
 from grid_sim import topics
 from grid_sim.runtime import run_nodes
+from grid_sim.system import DEFAULT_SYSTEM
 from grid_sim.timebase import epoch_now_ns, sample_stamp_ns, split_ns
 from iq_msgs.msg import SampledValues
 
-V_PEAK_V = 220e3 * math.sqrt(2.0 / 3.0)  # 220 kV line-to-line, phase peak
-I_PEAK_A = 787.3 * math.sqrt(2.0)  # 1 pu of 300 MVA at 220 kV
+V_PEAK_V = math.sqrt(2.0) * DEFAULT_SYSTEM.v_base_phase_v  # 1 pu phase peak on the 220 kV side
+I_PEAK_A = math.sqrt(2.0) * DEFAULT_SYSTEM.i_base_a  # 1 pu of 300 MVA at 220 kV
 
 
 class SmokePublisher(Node):

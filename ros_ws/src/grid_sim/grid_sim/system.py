@@ -20,6 +20,7 @@ __all__ = [
     "OperatingPoint",
     "operating_point",
     "DEFAULT_SYSTEM",
+    "ZONE1_REACH",
 ]
 
 
@@ -230,3 +231,6 @@ def operating_point(system: TestSystem) -> OperatingPoint:
 
 
 DEFAULT_SYSTEM = TestSystem()
+
+# SPEC §1: the zone-1 reach of both relays, per unit of line length; cases are judged against it.
+ZONE1_REACH = 0.8

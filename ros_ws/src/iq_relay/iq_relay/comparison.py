@@ -24,11 +24,12 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+from grid_sim.system import ZONE1_REACH
+
 __all__ = ["CaseInfo", "ComparisonRow", "judge", "element_reach", "write_rows", "csv_record", "row_from_csv",
            "format_table", "summarise", "COLUMNS"]
 
 # Zone reaches of the elements, per unit of line length (SPEC §1, §4), and zone 2's delay (SPEC §4).
-ZONE1_REACH = 0.8
 ZONE2_REACH = 1.2
 ZONE2_DELAY_S = 0.300
 # A delayed zone needs its delay plus one DFT window of the fault before it can be judged.

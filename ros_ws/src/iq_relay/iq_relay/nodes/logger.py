@@ -23,7 +23,7 @@ from rclpy.node import Node
 from grid_sim import topics
 from grid_sim.runtime import run_nodes
 from iq_msgs.msg import FaultEvent, RelayState, Trip
-from iq_relay.comparison import CaseInfo, ComparisonRow, format_table, judge, write_json, write_rows
+from iq_relay.comparison import ZONE1_REACH, CaseInfo, ComparisonRow, format_table, judge, write_json, write_rows
 
 __all__ = ["ComparisonLogger", "main"]
 
@@ -138,7 +138,7 @@ class ComparisonLogger(Node):
         case = CaseInfo(c.case_id, c.source_kind, c.fault_type, c.m_f, c.r_f_ohm, c.inception_deg,
                         c.sample_rate_hz, self._inception, duration_s)
         rows = [judge(case, relay, element, criterion, self._first_trip.get((relay, element, criterion)),
-                      zone1_reach=c.reach_m or 0.8)
+                      zone1_reach=c.reach_m or ZONE1_REACH)
                 for relay, element, criterion in sorted(self._elements)]
         self.rows += rows
         csv_path, json_path = write_rows(self.rows, self.out_dir)

@@ -29,7 +29,7 @@ from grid_sim import topics
 from grid_sim.runtime import run_nodes
 from grid_sim.timebase import sample_offset_ns, split_ns
 from iq_msgs.msg import RelayState, SampledValues, StreamProgress, Trip
-from iq_relay.channel import ZONE_FIELDS, Decision, RelayChannel, build_settings, default_values
+from iq_relay.channel import NOMINAL_FS_HZ, ZONE_FIELDS, Decision, RelayChannel, build_settings, default_values
 from iq_relay.core import LOOPS
 from iq_relay.nodes._params import ParamSpec, ValidatedParameters
 from iq_relay.stream import StreamError, batch_from_msg
@@ -126,7 +126,7 @@ class RelayNode(Node):
 
     # --- settings -----------------------------------------------------------------------------
     def _check_settings(self, values: Mapping[str, Any]) -> Mapping[str, Any]:
-        fs = getattr(self, "_fs", None) or 5000.0
+        fs = getattr(self, "_fs", None) or NOMINAL_FS_HZ
         build_settings(self.kind, values, fs)  # raises SettingError with the reason
         return values
 
