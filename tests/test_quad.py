@@ -13,6 +13,7 @@ from _relay_signals import balanced_fault_waveforms, batch_slices, stream_in_chu
 from grid_sim.system import DEFAULT_SYSTEM
 from iq_relay.core import (InputError, QuadElement, QuadSettings, iq_network, prefault, quad_initial_state,
                            quad_step, zone_contains)
+from iq_relay.core._quad import _divide, _divisor, _squared_bounds, _supervised
 
 S = DEFAULT_SYSTEM
 FS = 5000.0
@@ -161,3 +162,23 @@ def test_no_pickup_before_the_window_is_full_and_reset():
 def test_bad_input_raises():
     with pytest.raises(InputError):
         QuadElement(Q).process(np.full((3, 3), np.inf), np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("i_min", [Q.i_min_a, 1.0, 3e-7, 1e-120, 1e120])
+def test_current_supervision_matches_abs_at_the_boundary(i_min):
+    # The kernel decides |I| >= i_min from |I|² where rounding cannot matter, else by hypot.
+    rng = np.random.default_rng(3)
+    angle = rng.uniform(-math.pi, math.pi, 4000)
+    magnitude = i_min * (1.0 + np.r_[rng.uniform(-1e-8, 1e-8, 2000), rng.uniform(-0.5, 0.5, 2000)])
+    amps = magnitude * np.exp(1j * angle)
+    bounds = _squared_bounds(i_min)
+    assert [_supervised(a, i_min, bounds) for a in amps] == list(np.abs(amps) >= i_min)
+
+
+def test_mimic_division_is_numpys():
+    # Per sample, bit for bit what dividing the whole phasor array by the response gives.
+    rng = np.random.default_rng(4)
+    phasors = (rng.standard_normal(1000) + 1j * rng.standard_normal(1000)) * 10.0 ** rng.uniform(-3, 5, 1000)
+    for response in (1.2 + 6.1j, 6.1 + 1.2j, -3.0 - 0.5j):
+        got = np.array([_divide(p, *_divisor(response)) for p in phasors])
+        assert got.tobytes() == (phasors / response).tobytes()

@@ -58,73 +58,38 @@ def _zone_parameters(zone: ZoneSettings, z1_ohm: complex) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _inside(z, ground, p):
+def _zone(p):
+    """The `_zone_parameters` array as a tuple: passed by value, no reference counting in the loop."""
+    return (complex(p[0], p[1]), complex(p[2], p[3]), complex(p[4], p[5]), p[6], p[7], p[8], p[9], p[10],
+            complex(p[11], p[12]), complex(p[13], p[14]), p[15] > 0.0)
+
+
+@numba.njit(cache=True)
+def _inside(z, ground, zone):
+    reach, tilt, line, r_lg, r_ll, r_left, dir_min, dir_max, lo, hi, wedge = zone
     if not (math.isfinite(z.real) and math.isfinite(z.imag)):
         return False
-    if ((z - complex(p[0], p[1])) * complex(p[2], p[3])).imag > 0.0:  # above the tilted reactance line
+    if ((z - reach) * tilt).imag > 0.0:  # above the tilted reactance line
         return False
-    line = complex(p[4], p[5])
-    r_right = p[6] if ground else p[7]
-    if ((z - r_right) * line).imag < 0.0 or ((z + p[8]) * line).imag > 0.0:  # outside the blinders
+    r_right = r_lg if ground else r_ll
+    if ((z - r_right) * line).imag < 0.0 or ((z + r_left) * line).imag > 0.0:  # outside the blinders
         return False
-    if p[15] > 0.0:
+    if wedge:
         # Directional boundary spanning less than 180°: two half-planes, no arctangent needed.
-        return (z * complex(p[11], p[12])).imag >= 0.0 and (z * complex(p[13], p[14])).imag <= 0.0
-    return p[9] <= math.atan2(z.imag, z.real) <= p[10]
+        return (z * lo).imag >= 0.0 and (z * hi).imag <= 0.0
+    return dir_min <= math.atan2(z.imag, z.real) <= dir_max
 
 
 @numba.njit(cache=True)
 def _zone_kernel(z, ground, p):
+    zone = _zone(p)
     inside = np.empty(z.shape[0], np.bool_)
     for k in range(z.shape[0]):
-        inside[k] = _inside(z[k], ground[k], p)
+        inside[k] = _inside(z[k], ground[k], zone)
     return inside
 
 
 # --- phasors --------------------------------------------------------------------------------
-
-@numba.njit(cache=True)
-def _dft_kernel(x, ring, sums, counter, twiddle, scale):
-    """Full-cycle DFT, recursive, referred to the absolute sample index (phasors do not rotate).
-
-    The running sums are recomputed exactly from the window once per cycle, at
-    a fixed phase of the absolute index, so rounding does not accumulate and
-    the result does not depend on how the stream is cut into batches.
-    """
-    n_rows, n_ch = x.shape
-    size = ring.shape[0]
-    out = np.empty((n_rows, n_ch), np.complex128)
-    n = counter[0]
-    for k in range(n_rows):
-        j = n % size
-        w = twiddle[j]
-        for c in range(n_ch):
-            sums[c] += (x[k, c] - ring[j, c]) * w
-            ring[j, c] = x[k, c]
-        if j == size - 1:
-            for c in range(n_ch):
-                s = 0j
-                for q in range(size):
-                    s += ring[q, c] * twiddle[q]
-                sums[c] = s
-        for c in range(n_ch):
-            out[k, c] = sums[c] * scale
-        n += 1
-    counter[0] = n
-    return out
-
-
-@numba.njit(cache=True)
-def _timer_kernel(pickup, run, delay_samples):
-    """Operated while a loop has been inside for delay_samples consecutive samples."""
-    n_rows, n_loops = pickup.shape
-    operated = np.empty((n_rows, n_loops), np.bool_)
-    for k in range(n_rows):
-        for j in range(n_loops):
-            run[j] = run[j] + 1 if pickup[k, j] else 0
-            operated[k, j] = run[j] >= delay_samples
-    return operated
-
 
 @lru_cache(maxsize=8)
 def _twiddle(n: int) -> np.ndarray:
@@ -179,15 +144,12 @@ def quad_step(settings: QuadSettings, state: QuadState, v: np.ndarray,
     """Process a batch: v, i float64 (n, 3) phases a, b, c, primary V and A."""
     v, i = check_shapes(v, i)
     sample_start = int(state.counter[0])
-    zones, delays, mimic_a, mimic_response = _constants(settings)
-    n = settings.samples_per_cycle
     # The kernel advances copies; the given state stays as it was.
     new = QuadState(state.lowpass.copy(), state.previous_current.copy(), state.dft_ring.copy(),
                     state.dft_sums.copy(), state.counter.copy(), state.runs.copy(), state.operated.copy())
     v_ph, i_ph, z, pickup, operated, finite, changed = _quad_kernel(
-        v, i, settings.sos, new.lowpass, new.previous_current, new.dft_ring, new.dft_sums, new.counter,
-        _twiddle(n), math.sqrt(2.0) / n, settings.mimic, mimic_a, mimic_response, settings.k0, settings.i_min_a,
-        settings.arm_samples, zones, delays, new.runs, new.operated)
+        v, i, new.lowpass, new.previous_current, new.dft_ring, new.dft_sums, new.counter, new.runs, new.operated,
+        _constants(settings))
     if not finite:
         raise InputError(NON_FINITE)
     events: list[TripEvent] = []
@@ -195,23 +157,41 @@ def quad_step(settings: QuadSettings, state: QuadState, v: np.ndarray,
         for zi, name in enumerate(ZONES):
             events += edge_events(f"quad.{name}", operated[zi], state.operated[zi], sample_start, settings.fs_hz)
         events.sort(key=lambda e: e.sample)
-    out = QuadOutput(sample_start, v_ph, i_ph, z, {name: pickup[zi] for zi, name in enumerate(ZONES)},
-                     {name: operated[zi] for zi, name in enumerate(ZONES)}, tuple(events))
+    out = QuadOutput(sample_start, v_ph, i_ph, z, dict(zip(ZONES, pickup)), dict(zip(ZONES, operated)),
+                     tuple(events))
     return out, new
 
 
-@lru_cache(maxsize=16)
-def _constants(settings: QuadSettings) -> tuple[np.ndarray, np.ndarray, float, complex]:
-    """Per-settings numbers of the compiled kernel: zone parameters, delays (samples), mimic a and response."""
+# Kernel constants by settings object (kept alive here, so its id is not reused): looking
+# them up by value would hash the nested frozen settings on every batch, which costs as much
+# as the kernel call itself for short batches.
+_constants_by_id: dict[int, tuple[QuadSettings, tuple]] = {}
+
+
+def _constants(settings: QuadSettings) -> tuple:
+    """The per-settings arguments of `_quad_kernel`, computed once per settings object."""
+    entry = _constants_by_id.get(id(settings))
+    if entry is None or entry[0] is not settings:
+        if len(_constants_by_id) >= 16:
+            _constants_by_id.clear()
+        entry = _constants_by_id[id(settings)] = (settings, _kernel_constants(settings))
+    return entry[1]
+
+
+def _kernel_constants(settings: QuadSettings) -> tuple:
+    """Filter, DFT twiddles and scale, mimic, k0, supervision, arming, zone parameters, delays (samples)."""
+    n = settings.samples_per_cycle
     zones = np.stack([_zone_parameters(getattr(settings, name), settings.z1_ohm) for name in ZONES])
     # A zero delay still needs the loop inside at that sample.
     delays = np.array([max(1, int(round(getattr(settings, name).delay_s * settings.fs_hz))) for name in ZONES])
-    return (zones, delays) + _mimic(settings)
+    mimic_a, mimic_response = _mimic(settings)
+    return (settings.sos, _twiddle(n), math.sqrt(2.0) / n, settings.mimic, mimic_a, mimic_response, settings.k0,
+            settings.i_min_a, settings.arm_samples, zones, delays)
 
 
 @numba.njit(cache=True)
-def _quad_kernel(v, i, sos, zi, previous_current, ring, sums, counter, twiddle, scale, mimic, mimic_a,
-                 mimic_response, k0, i_min, arm, zones, delays, runs, last_operated):
+def _quad_kernel(v, i, zi, previous_current, ring, sums, counter, runs, last_operated, constants):
+    sos, twiddle, scale, mimic, mimic_a, mimic_response, k0, i_min, arm, zones, delays = constants
     """Low-pass, mimic, DFT, loop impedances, zones and timers in one compiled call, state in place."""
     x, finite = channels(v, i)
     n_rows = x.shape[0]
@@ -219,37 +199,106 @@ def _quad_kernel(v, i, sos, zi, previous_current, ring, sums, counter, twiddle, 
         empty = np.empty((0, 3), np.complex128)
         flags = np.empty((2, 0, 6), np.bool_)
         return empty, empty, np.empty((0, 6), np.complex128), flags, flags, False, False
-    start = counter[0]
     y = _lowpass_kernel(sos, zi, x)
-    if mimic:
-        for k in range(n_rows):
-            for c in range(3):
-                current = y[k, 3 + c]
-                y[k, 3 + c] = (1.0 + mimic_a) * current - mimic_a * previous_current[c]
-                previous_current[c] = current
-    phasors = _dft_kernel(y, ring, sums, counter, twiddle, scale)
-    v_ph = phasors[:, :3].copy()
-    i_ph = phasors[:, 3:].copy()
-    if mimic:
-        i_ph /= mimic_response
+    size = ring.shape[0]
+    v_ph = np.empty((n_rows, 3), np.complex128)
+    i_ph = np.empty((n_rows, 3), np.complex128)
     z = np.empty((n_rows, 6), np.complex128)
     pickup = np.zeros((2, n_rows, 6), np.bool_)
-    for k in range(n_rows):
-        residual = k0 * (i_ph[k, 0] + i_ph[k, 1] + i_ph[k, 2])  # k0·3I0
-        for x_ in range(3):
-            y_ = (x_ + 1) % 3
-            for loop, volts, amps in ((x_, v_ph[k, x_], i_ph[k, x_] + residual),
-                                      (3 + x_, v_ph[k, x_] - v_ph[k, y_], i_ph[k, x_] - i_ph[k, y_])):
-                z[k, loop] = volts / amps if abs(amps) >= i_min else complex(np.nan, np.nan)
-                if start + k >= arm:
-                    for zone in range(2):
-                        pickup[zone, k, loop] = _inside(z[k, loop], loop < 3, zones[zone])
-    before = last_operated.copy()
     operated = np.empty((2, n_rows, 6), np.bool_)
-    for zone in range(2):
-        operated[zone] = _timer_kernel(pickup[zone], runs[zone], delays[zone])
-        last_operated[zone] = operated[zone, n_rows - 1]
-    return v_ph, i_ph, z, pickup, operated, True, has_edges(operated, before)
+    zone1, zone2 = _zone(zones[0]), _zone(zones[1])
+    gain = 1.0 + mimic_a
+    rat, scl, real_major = _divisor(mimic_response)
+    nan = complex(np.nan, np.nan)
+    i_min_sq = _squared_bounds(i_min)
+    changed = False
+    n = counter[0]
+    j = n % size  # position of sample n in the window
+    for k in range(n_rows):
+        if mimic:
+            for c in range(3):
+                current = y[k, 3 + c]
+                y[k, 3 + c] = gain * current - mimic_a * previous_current[c]
+                previous_current[c] = current
+        # Full-cycle DFT, recursive, referred to the absolute sample index (phasors do not rotate).
+        # The running sums are recomputed exactly from the window once per cycle, at a fixed phase
+        # of the absolute index, so rounding does not accumulate and the result does not depend on
+        # how the stream is cut into batches.
+        w = twiddle[j]
+        for c in range(6):
+            sums[c] += (y[k, c] - ring[j, c]) * w
+            ring[j, c] = y[k, c]
+        if j == size - 1:
+            for c in range(6):
+                s = 0j
+                for q in range(size):
+                    s += ring[q, c] * twiddle[q]
+                sums[c] = s
+        j = j + 1 if j < size - 1 else 0
+        for c in range(3):
+            v_ph[k, c] = sums[c] * scale
+            current = sums[3 + c] * scale
+            i_ph[k, c] = _divide(current, rat, scl, real_major) if mimic else current
+        residual = k0 * (i_ph[k, 0] + i_ph[k, 1] + i_ph[k, 2])  # k0·3I0
+        for a in range(3):
+            b = a + 1 if a < 2 else 0
+            amps = i_ph[k, a] + residual
+            z[k, a] = v_ph[k, a] / amps if _supervised(amps, i_min, i_min_sq) else nan
+            amps = i_ph[k, a] - i_ph[k, b]
+            z[k, 3 + a] = (v_ph[k, a] - v_ph[k, b]) / amps if _supervised(amps, i_min, i_min_sq) else nan
+        if n >= arm:
+            for loop in range(6):
+                pickup[0, k, loop] = _inside(z[k, loop], loop < 3, zone1)
+                pickup[1, k, loop] = _inside(z[k, loop], loop < 3, zone2)
+        for zone in range(2):
+            for loop in range(6):
+                runs[zone, loop] = runs[zone, loop] + 1 if pickup[zone, k, loop] else 0
+                now = runs[zone, loop] >= delays[zone]
+                operated[zone, k, loop] = now
+                if now != last_operated[zone, loop]:
+                    changed = True
+                    last_operated[zone, loop] = now
+        n += 1
+    counter[0] = n
+    return v_ph, i_ph, z, pickup, operated, True, changed
+
+
+@numba.njit(cache=True)
+def _squared_bounds(i_min):
+    """i_min² with a margin far beyond the rounding of |a|² and of hypot (a few ulp): below, above."""
+    if not 1e-100 < i_min < 1e100:  # |a|² could underflow: always ask hypot
+        return -1.0, math.inf
+    square = i_min * i_min
+    return square * (1.0 - 1e-9), square * (1.0 + 1e-9)
+
+
+@numba.njit(cache=True)
+def _supervised(amps, i_min, i_min_sq):
+    """abs(amps) >= i_min, bit for bit, skipping the slow hypot wherever |amps|² settles it."""
+    magnitude_sq = amps.real * amps.real + amps.imag * amps.imag
+    if magnitude_sq > i_min_sq[1]:
+        return True
+    if magnitude_sq < i_min_sq[0]:
+        return False
+    return abs(amps) >= i_min
+
+
+@numba.njit(cache=True)
+def _divisor(b):
+    """Smith's complex division by b as NumPy's ufunc does it (loops.c.src): ratio, scale, which branch."""
+    if abs(b.real) >= abs(b.imag):
+        rat = b.imag / b.real
+        return rat, 1.0 / (b.real + b.imag * rat), True
+    rat = b.real / b.imag
+    return rat, 1.0 / (b.imag + b.real * rat), False
+
+
+@numba.njit(cache=True)
+def _divide(a, rat, scl, real_major):
+    """a / b with the numbers of `_divisor(b)`: bit for bit what `array /= b` gives."""
+    if real_major:
+        return complex((a.real + a.imag * rat) * scl, (a.imag - a.real * rat) * scl)
+    return complex((a.real * rat + a.imag) * scl, (a.imag * rat - a.real) * scl)
 
 
 class QuadElement(StreamingElement):
