@@ -7,9 +7,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from _procs import run_on_own_domain
+from grid_sim import topics
 
 from iq_relay.bag import decode_message, read_bag
 
@@ -73,3 +75,43 @@ def test_a_bad_path_gets_a_clear_message_and_a_non_zero_exit(tmp_path: Path) -> 
     assert done.returncode != 0 and "MCAP" in (done.stdout + done.stderr)
     done = run("iq_relay.replay", "--frobnicate", str(garbage))
     assert done.returncode == 2 and "unrecognized arguments" in done.stderr
+
+
+def _sv_bag(path: Path, pieces: list[tuple[int, int, int]]) -> np.ndarray:
+    """A bag of SampledValues (first_sample, n, quality) with sample k's value k; returns every sample's va."""
+    from grid_sim import sv_cdr
+    from iq_relay.bag import BagWriter
+
+    with BagWriter(path) as bag:
+        bag.add_topic(topics.SAMPLED_VALUES, "iq_msgs/msg/SampledValues")
+        for first, n, quality in pieces:
+            k = np.arange(first, first + n, dtype=float)[:, None]
+            data = sv_cdr.encode(stamp_sec=1_765_000_000, stamp_nanosec=first * 200_000, frame_id="bus1", sv_id="MU",
+                                 conf_rev=1, first_sample=first, sample_rate_hz=5000.0, quality=quality,
+                                 v=np.hstack([k, -k, 2 * k]), i=np.hstack([k, k, k]) / 10)
+            bag.write(topics.SAMPLED_VALUES, data, log_time_ns=1_765_000_000 * 10**9 + first * 200_000,
+                      publish_time_ns=1_765_000_000 * 10**9 + first * 200_000)
+    return np.concatenate([np.arange(f, f + n, dtype=float) for f, n, _ in pieces])
+
+
+def test_joined_batches_carry_the_same_samples_and_keep_gaps_and_quality_changes_visible(tmp_path: Path) -> None:
+    from grid_sim import sv_cdr
+    from iq_relay.nodes.replay import bag_items
+
+    # 4 × 5 samples, a gap of 5, 3 × 5 samples, then a quality change.
+    pieces = [(0, 5, 0), (5, 5, 0), (10, 5, 0), (15, 5, 0), (25, 5, 0), (30, 5, 0), (35, 5, 0), (40, 5, 2048)]
+    every_va = _sv_bag(tmp_path / "bag", pieces)
+    damage: list[str] = []
+    items = list(bag_items(tmp_path / "bag", damage, batch_samples=12))
+    frames = [sv_cdr.decode(item.data) for item in items]
+    assert not damage
+    assert [(f.first_sample, f.lengths[0], f.quality) for f in frames] == [
+        (0, 15, 0), (15, 5, 0), (25, 15, 0), (40, 5, 2048)]  # ≥ 12 samples or up to a break, never across one
+    assert [(i.first_sample, i.n_samples, i.sample_rate_hz) for i in items] == [
+        (f.first_sample, f.lengths[0], 5000.0) for f in frames]
+    va = np.concatenate([f.samples[:, 0] for f in frames])
+    assert np.array_equal(va, every_va)
+    assert np.array_equal(np.concatenate([f.samples[:, 1] for f in frames]), -every_va)
+    assert (frames[0].stamp_sec, frames[0].stamp_nanosec, frames[0].frame_id) == (1_765_000_000, 0, "bus1")
+    as_recorded = list(bag_items(tmp_path / "bag", damage, batch_samples=0))
+    assert [i.n_samples for i in as_recorded] == [5] * len(pieces)

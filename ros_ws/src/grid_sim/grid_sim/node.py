@@ -30,7 +30,7 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from grid_sim import topics
+from grid_sim import sv_cdr, topics
 from grid_sim.emt import Scenario, ScenarioError, Simulator
 from grid_sim.pacing import StreamPacer, lateness_stats
 from grid_sim.runtime import descriptor, run_nodes
@@ -142,13 +142,12 @@ class GridSimNode(Node):
         first = self._sim.next_sample
         n = min(self._batch, self._total - first)
         b = self._sim.advance(n)
-        msg = SampledValues(sv_id=self._p["sv_id"], conf_rev=1, first_sample=first, sample_rate_hz=self._fs,
-                            smp_synch=SampledValues.SMP_SYNCH_GLOBAL, quality=SampledValues.VALIDITY_GOOD)
-        msg.header.frame_id = "bus1"
-        msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(sample_stamp_ns(self.epoch_ns, first, self._fs))
-        msg.va, msg.vb, msg.vc = b.v[:, 0].tolist(), b.v[:, 1].tolist(), b.v[:, 2].tolist()
-        msg.ia, msg.ib, msg.ic = b.i[:, 0].tolist(), b.i[:, 1].tolist(), b.i[:, 2].tolist()
-        self._sv_pub.publish(msg)
+        sec, nanosec = split_ns(sample_stamp_ns(self.epoch_ns, first, self._fs))
+        # Serialised here (grid_sim.sv_cdr) instead of through a Python message object.
+        self._sv_pub.publish(sv_cdr.encode(
+            stamp_sec=sec, stamp_nanosec=nanosec, frame_id="bus1", sv_id=self._p["sv_id"], conf_rev=1,
+            first_sample=first, sample_rate_hz=self._fs, smp_synch=SampledValues.SMP_SYNCH_GLOBAL,
+            quality=SampledValues.VALIDITY_GOOD, v=b.v, i=b.i))
         self.departures.append((first, time.monotonic_ns()))
         self._sent_batches += 1
         self._publish_sim_events()

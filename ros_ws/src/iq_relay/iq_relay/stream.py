@@ -1,7 +1,7 @@
 """Sampled-value batches as the relays see them, and their validation.
 
-A `SampledValues` message becomes a `SampleBatch` of numpy arrays only after
-its structure is checked; a malformed message raises `StreamError` naming
+A `SampledValues` message (or its CDR bytes) becomes a `SampleBatch` of numpy
+arrays only after its structure is checked; a malformed message raises `StreamError` naming
 the stream, the batch and what is wrong. No rclpy import: the message is
 read by attribute, so recorded messages decode to the same batches.
 """
@@ -14,11 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from grid_sim import sv_cdr
 from grid_sim.timebase import join_ns
 
-__all__ = ["StreamError", "SampleBatch", "batch_from_msg", "PHASE_FIELDS"]
+__all__ = ["StreamError", "SampleBatch", "batch_from_msg", "batch_from_cdr", "PHASE_FIELDS"]
 
-PHASE_FIELDS = ("va", "vb", "vc", "ia", "ib", "ic")
+PHASE_FIELDS = sv_cdr.PHASES  # va, vb, vc, ia, ib, ic
 
 
 class StreamError(ValueError):
@@ -59,23 +60,40 @@ def batch_from_msg(msg: Any) -> SampleBatch:
     not a positive finite number. The values themselves (NaN, quality) are
     judged by the relay's stream supervision, which blocks rather than raises.
     """
-    where = f"SampledValues sv_id={msg.sv_id!r} first_sample={msg.first_sample}"
-    lengths = {name: len(getattr(msg, name)) for name in PHASE_FIELDS}
-    if len(set(lengths.values())) != 1:
-        detail = ", ".join(f"{name} {n}" for name, n in lengths.items())
-        raise StreamError(f"{where}: arrays differ in length ({detail}); every array must hold one entry per sample")
-    n = lengths["va"]
-    if n == 0:
-        raise StreamError(f"{where}: the batch holds no samples")
+    lengths = tuple(len(getattr(msg, name)) for name in PHASE_FIELDS)
     rate = float(msg.sample_rate_hz)
-    if not (np.isfinite(rate) and rate > 0.0):
-        raise StreamError(f"{where}: sample_rate_hz must be a positive finite number, got {rate!r}")
+    _check(str(msg.sv_id), int(msg.first_sample), lengths, rate)
     # One (n, 6) block, filled column by column: rclpy hands float64[] fields over as
     # array('d'), which numpy reads without a copy through the buffer protocol.
-    block = np.empty((n, 6))
+    block = np.empty((lengths[0], 6))
     for k, name in enumerate(PHASE_FIELDS):
         block[:, k] = _as_float64(getattr(msg, name))
-    v, i = block[:, :3], block[:, 3:]
     return SampleBatch(sv_id=str(msg.sv_id), conf_rev=int(msg.conf_rev), first_sample=int(msg.first_sample),
                        sample_rate_hz=rate, stamp_ns=join_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
-                       quality=int(msg.quality), v=v, i=i)
+                       quality=int(msg.quality), v=block[:, :3], i=block[:, 3:])
+
+
+def batch_from_cdr(data: bytes | memoryview) -> SampleBatch:
+    """The same as `batch_from_msg`, from the message's serialised bytes (a raw subscription, a bag).
+
+    Bytes that are not a SampledValues at all raise StreamError too, with the parser's reason.
+    """
+    try:
+        f = sv_cdr.decode(data)
+    except sv_cdr.CdrError as exc:
+        raise StreamError(f"unreadable SampledValues ({len(data)} bytes): {exc}") from None
+    _check(f.sv_id, f.first_sample, f.lengths, f.sample_rate_hz)
+    return SampleBatch(sv_id=f.sv_id, conf_rev=f.conf_rev, first_sample=f.first_sample,
+                       sample_rate_hz=f.sample_rate_hz, stamp_ns=join_ns(f.stamp_sec, f.stamp_nanosec),
+                       quality=f.quality, v=f.samples[:, :3], i=f.samples[:, 3:])
+
+
+def _check(sv_id: str, first_sample: int, lengths: tuple[int, ...], rate: float) -> None:
+    where = f"SampledValues sv_id={sv_id!r} first_sample={first_sample}"
+    if len(set(lengths)) != 1:
+        detail = ", ".join(f"{name} {n}" for name, n in zip(PHASE_FIELDS, lengths))
+        raise StreamError(f"{where}: arrays differ in length ({detail}); every array must hold one entry per sample")
+    if lengths[0] == 0:
+        raise StreamError(f"{where}: the batch holds no samples")
+    if not (np.isfinite(rate) and rate > 0.0):
+        raise StreamError(f"{where}: sample_rate_hz must be a positive finite number, got {rate!r}")

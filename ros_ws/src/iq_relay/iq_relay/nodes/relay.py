@@ -2,7 +2,8 @@
 
 Wiring only, around `iq_relay.channel.RelayChannel` (settings, stream guard,
 element, sample counter: the same code replay and sweeps run). Each message
-goes through `iq_relay.stream.batch_from_msg` (structure) and the channel;
+is taken as its CDR bytes and read by `iq_relay.stream.batch_from_cdr`
+(structure; about half the CPU of rclpy's message objects), then goes to the channel;
 trip decisions become `Trip` messages on `/relays/trips` (or
 `/relays/test_trips` when decided on test-flagged data); `RelayState` carries
 the per-loop quantities of every batch; `/diagnostics` says why an element is
@@ -26,13 +27,14 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from grid_sim import topics
+from grid_sim.fastlog import FastLogger
 from grid_sim.runtime import run_nodes
 from grid_sim.timebase import sample_offset_ns, split_ns
 from iq_msgs.msg import RelayState, SampledValues, StreamProgress, Trip
 from iq_relay.channel import NOMINAL_FS_HZ, ZONE_FIELDS, Decision, RelayChannel, build_settings, default_values
 from iq_relay.core import LOOPS
 from iq_relay.nodes._params import ParamSpec, ValidatedParameters
-from iq_relay.stream import StreamError, batch_from_msg
+from iq_relay.stream import StreamError, batch_from_cdr
 
 __all__ = ["RelayNode", "TD21RelayNode", "QuadRelayNode", "main", "KINDS"]
 
@@ -112,12 +114,14 @@ class RelayNode(Node):
         self._batches = 0
         self._blocked, self._reason = True, "no data yet"
         self.trips_published = 0
+        self._log = FastLogger(self.get_logger())
         self._trip_pub = self.create_publisher(Trip, topics.TRIPS, topics.EVENTS_QOS)
         self._test_trip_pub = self.create_publisher(Trip, topics.TEST_TRIPS, topics.EVENTS_QOS)
         self._state_pub = self.create_publisher(RelayState, topics.RELAY_STATE, topics.STATE_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._progress_pub = self.create_publisher(StreamProgress, topics.STREAM_PROGRESS, topics.EVENTS_QOS)
-        self.create_subscription(SampledValues, topics.SAMPLED_VALUES, self._on_batch, topics.SAMPLED_VALUES_QOS)
+        self.create_subscription(SampledValues, topics.SAMPLED_VALUES, self._on_batch, topics.SAMPLED_VALUES_QOS,
+                                 raw=True)
         self.create_timer(0.02, self._check_stall)
         self.create_timer(1.0, self._publish_diagnostics)
         if self._common["report_progress"]:
@@ -141,10 +145,10 @@ class RelayNode(Node):
         self.channel.reconfigure({})
 
     # --- the stream -----------------------------------------------------------------------------
-    def _on_batch(self, msg: SampledValues) -> None:
+    def _on_batch(self, data: bytes) -> None:
         arrival_s = time.monotonic()
         try:
-            batch = batch_from_msg(msg)
+            batch = batch_from_cdr(data)
         except StreamError as exc:
             self.channel.reject(str(exc))
             self._set_blocked(True, str(exc))
@@ -152,17 +156,22 @@ class RelayNode(Node):
         self._epoch_ns = batch.stamp_ns - sample_offset_ns(batch.first_sample, batch.sample_rate_hz)
         self._fs, self._sv_id = batch.sample_rate_hz, batch.sv_id
         result = self.channel.feed(batch, arrival_s)
-        self._set_blocked(result.guard.blocked, result.guard.reason)
-        for d in result.suppressed:
-            self.get_logger().error(f"{d.event.element} decision at sample {d.sample} suppressed: element blocked")
+        # Trips first: nothing else of this batch goes before them (their log lines come last).
         for d in result.decisions:
             self._publish_trip(d)
+        self._set_blocked(result.guard.blocked, result.guard.reason)
         self._batches += 1
         if result.element_output is not None and self._batches % self._common["state_every_batches"] == 0:
             self._publish_state(result.element_output, batch.end_sample - 1, result.guard.blocked)
         self._next_sample = max(self._next_sample, batch.end_sample)
         if self._common["report_progress"] and self._batches % self._common["progress_every_batches"] == 0:
             self._publish_progress()
+        for d in result.suppressed:
+            self._log.error(f"{d.event.element} decision at sample {d.sample} suppressed: element blocked")
+        for d in result.decisions:
+            e = d.event
+            self._log.info(f"{e.element} {'trip' if e.operate else 'reset'} {','.join(e.loops)} at sample {d.sample}"
+                           + (" (test)" if d.test else ""))
 
     def _publish_trip(self, d: Decision) -> None:
         e = d.event
@@ -171,9 +180,6 @@ class RelayNode(Node):
         self._stamp(msg.header, d.sample)
         (self._test_trip_pub if d.test else self._trip_pub).publish(msg)
         self.trips_published += 1
-        verb = "trip" if e.operate else "reset"
-        self.get_logger().info(f"{e.element} {verb} {','.join(e.loops)} at sample {d.sample}"
-                               + (" (test)" if d.test else ""))
 
     def _publish_state(self, out: Any, sample: int, blocked: bool) -> None:
         msg = RelayState(relay_id=self.relay_id, element_kind=self.kind, sample=sample,
@@ -212,9 +218,9 @@ class RelayNode(Node):
         self._blocked, self._reason = blocked, reason if blocked else ""
         if changed:
             if blocked:
-                self.get_logger().warning(f"element blocked: {reason}")
+                self._log.warning(f"element blocked: {reason}")
             else:
-                self.get_logger().info("element armed")
+                self._log.info("element armed")
             self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:

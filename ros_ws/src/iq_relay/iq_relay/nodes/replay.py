@@ -22,10 +22,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
-from grid_sim import topics
+from grid_sim import sv_cdr, topics
 from grid_sim.pacing import StreamPacer, lateness_stats
 from grid_sim.runtime import descriptor, run_nodes
 from grid_sim.timebase import split_ns
@@ -41,8 +42,9 @@ EXIT_DAMAGED = 3  # replayed what could be read of a damaged recording
 class ReplayItem:
     topic: str
     data: bytes  # CDR
-    first_sample: int | None = None  # sampled values only
+    first_sample: int | None = None  # sampled values only; None also for a message that does not parse
     n_samples: int = 0
+    sample_rate_hz: float = 0.0
 
 
 def bag_items(path: Path, damage: list[str], batch_samples: int = 0) -> Iterator[ReplayItem]:
@@ -52,18 +54,28 @@ def bag_items(path: Path, damage: list[str], batch_samples: int = 0) -> Iterator
     cores decide the same however the stream is cut), which makes a fast replay cheaper per
     sample; 0 publishes the recorded messages byte for byte.
     """
-    pending: list[SampledValues] = []
+    pending: list[sv_cdr.SvFrame] = []
     for record in read_bag(path, on_damage=lambda exc: damage.append(str(exc))):
         if record.topic == topics.SAMPLED_VALUES:
-            msg = deserialize_message(record.data, SampledValues)
-            if batch_samples <= 0:
-                yield ReplayItem(record.topic, record.data, int(msg.first_sample), len(msg.va))
+            try:
+                frame = sv_cdr.decode(record.data)
+            except sv_cdr.CdrError:
+                frame = None
+            if batch_samples <= 0 or frame is None or frame.samples.shape[0] == 0:
+                # As recorded: byte for byte, and what cannot be joined (unreadable, unequal arrays)
+                # goes out as it is, for the relays to refuse.
+                if pending:
+                    yield _joined(pending)
+                    pending = []
+                yield (ReplayItem(record.topic, record.data) if frame is None else
+                       ReplayItem(record.topic, record.data, frame.first_sample, frame.samples.shape[0],
+                                  frame.sample_rate_hz))
                 continue
-            if pending and not _continues(pending, msg):
+            if pending and not _continues(pending[-1], frame):
                 yield _joined(pending)
                 pending = []
-            pending.append(msg)
-            if sum(len(m.va) for m in pending) >= batch_samples:
+            pending.append(frame)
+            if sum(f.samples.shape[0] for f in pending) >= batch_samples:
                 yield _joined(pending)
                 pending = []
         elif record.topic == topics.FAULT_EVENTS:
@@ -75,24 +87,20 @@ def bag_items(path: Path, damage: list[str], batch_samples: int = 0) -> Iterator
         yield _joined(pending)
 
 
-def _continues(pending: list[SampledValues], msg: SampledValues) -> bool:
+def _continues(last: sv_cdr.SvFrame, frame: sv_cdr.SvFrame) -> bool:
     """Only a seamless continuation may be joined: a gap, a change of stream or quality stays visible."""
-    last = pending[-1]
-    return (msg.first_sample == last.first_sample + len(last.va) and msg.sv_id == last.sv_id
-            and msg.conf_rev == last.conf_rev and msg.sample_rate_hz == last.sample_rate_hz
-            and msg.quality == last.quality)
+    return (frame.first_sample == last.first_sample + last.samples.shape[0] and frame.sv_id == last.sv_id
+            and frame.conf_rev == last.conf_rev and frame.sample_rate_hz == last.sample_rate_hz
+            and frame.quality == last.quality and frame.smp_synch == last.smp_synch)
 
 
-def _joined(msgs: list[SampledValues]) -> ReplayItem:
-    out = SampledValues(sv_id=msgs[0].sv_id, conf_rev=msgs[0].conf_rev, first_sample=msgs[0].first_sample,
-                        sample_rate_hz=msgs[0].sample_rate_hz, smp_synch=msgs[0].smp_synch, quality=msgs[0].quality)
-    out.header = msgs[0].header
-    for name in ("va", "vb", "vc", "ia", "ib", "ic"):
-        joined = getattr(msgs[0], name)
-        for m in msgs[1:]:
-            joined.extend(getattr(m, name))
-        setattr(out, name, joined)
-    return ReplayItem(topics.SAMPLED_VALUES, bytes(serialize_message(out)), int(out.first_sample), len(out.va))
+def _joined(frames: list[sv_cdr.SvFrame]) -> ReplayItem:
+    f = frames[0]
+    samples = np.concatenate([x.samples for x in frames]) if len(frames) > 1 else f.samples
+    data = sv_cdr.encode(stamp_sec=f.stamp_sec, stamp_nanosec=f.stamp_nanosec, frame_id=f.frame_id, sv_id=f.sv_id,
+                         conf_rev=f.conf_rev, first_sample=f.first_sample, sample_rate_hz=f.sample_rate_hz,
+                         smp_synch=f.smp_synch, quality=f.quality, v=samples[:, :3], i=samples[:, 3:])
+    return ReplayItem(topics.SAMPLED_VALUES, data, f.first_sample, samples.shape[0], f.sample_rate_hz)
 
 
 def comtrade_items(path: Path, channel_map: str, sample_rate_hz: float, batch_size: int,
@@ -106,14 +114,12 @@ def comtrade_items(path: Path, channel_map: str, sample_rate_hz: float, batch_si
     end = 0
     for batch in comtrade_batches(path, parse_channel_map(channel_map), sample_rate_hz, batch_size,
                                   on_damage=lambda exc: damage.append(str(exc))):
-        msg = SampledValues(sv_id=path.stem, conf_rev=1, first_sample=batch.first_sample,
-                            sample_rate_hz=batch.sample_rate_hz, quality=batch.quality)
-        msg.header.frame_id = "bus1"
-        msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(batch.stamp_ns)
-        msg.va, msg.vb, msg.vc = (batch.v[:, k].tolist() for k in range(3))
-        msg.ia, msg.ib, msg.ic = (batch.i[:, k].tolist() for k in range(3))
+        sec, nanosec = split_ns(batch.stamp_ns)
+        data = sv_cdr.encode(stamp_sec=sec, stamp_nanosec=nanosec, frame_id="bus1", sv_id=path.stem, conf_rev=1,
+                             first_sample=batch.first_sample, sample_rate_hz=batch.sample_rate_hz,
+                             quality=batch.quality, v=batch.v, i=batch.i)
         end = batch.end_sample
-        yield ReplayItem(topics.SAMPLED_VALUES, bytes(serialize_message(msg)), batch.first_sample, batch.n)
+        yield ReplayItem(topics.SAMPLED_VALUES, data, batch.first_sample, batch.n, batch.sample_rate_hz)
     stop = FaultEvent(event=FaultEvent.EVENT_CASE_END, case_id=path.stem, source_kind="COMTRADE",
                       fault_type="unknown", sample_rate_hz=sample_rate_hz, sample=end)
     yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(stop)))
@@ -187,7 +193,7 @@ class ReplayNode(Node):
         if self._finished_at is not None:
             return
         while (item := self._next()) is not None:
-            if item.first_sample is None:  # a fault event: in order with the stream
+            if item.topic == topics.FAULT_EVENTS:  # in order with the stream
                 if deserialize_message(item.data, FaultEvent).event == FaultEvent.EVENT_CASE_END:
                     self._held_end = item.data
                 else:
@@ -195,18 +201,24 @@ class ReplayNode(Node):
                 self._pending = None
                 continue
             if self.pacer is None:
-                fs = deserialize_message(item.data, SampledValues).sample_rate_hz
-                self.pacer = self._make_pacer(fs, item.n_samples)
+                if item.first_sample is None:
+                    self.damage.append(f"an unreadable SampledValues ({len(item.data)} bytes) before the stream: "
+                                       "not replayed")
+                    self._pending = None
+                    continue
+                self.pacer = self._make_pacer(item.sample_rate_hz, item.n_samples)
+            # A message that does not parse goes out as recorded, in its place, for the relays to refuse.
+            first = self._end_sample if item.first_sample is None else item.first_sample
             if self.pacer.started_ns is None:
                 if not self.pacer.ready(self._sv_pub.get_subscription_count()):
                     return
-                self.pacer.start(origin_sample=item.first_sample)
-            if not self.pacer.may_send(item.first_sample):
+                self.pacer.start(origin_sample=first)
+            if not self.pacer.may_send(first):
                 return
             self._sv_pub.publish(item.data)
-            self.departures.append((item.first_sample, time.monotonic_ns()))
+            self.departures.append((first, time.monotonic_ns()))
             self.batches_sent += 1
-            self._end_sample = item.first_sample + item.n_samples
+            self._end_sample = first + item.n_samples
             self._pending = None
         if self.pacer is None or self.pacer.consumers_have(self._end_sample):
             if self._held_end is not None:
