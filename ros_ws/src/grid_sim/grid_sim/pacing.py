@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from grid_sim.discovery import NOT_GATING
+
 __all__ = ["PACINGS", "StreamPacer", "lateness_stats"]
 
 PACINGS = ("realtime", "max")
@@ -58,12 +60,14 @@ class StreamPacer:
         return sorted(self.consumers - self.progress.keys())
 
     def ready(self, matched_subscriptions: int) -> bool:
-        """Every consumer announced and subscribed (with none named: somebody must listen)."""
+        """Every consumer announced, and every stream consumer subscribed (with none named: somebody must
+        listen). A consumer reporting NOT_GATING (grid_sim.discovery) announces only: it takes no samples."""
         if self.missing():
             if time.monotonic() - self._waiting_since > self.start_timeout_s:
                 raise TimeoutError(f"consumers {self.missing()} did not report within {self.start_timeout_s} s")
             return False
-        return matched_subscriptions >= max(len(self.consumers), 1)
+        stream_consumers = [c for c in self.consumers if self.progress[c] != NOT_GATING]
+        return matched_subscriptions >= max(len(stream_consumers), 1)
 
     def start(self, origin_sample: int = 0) -> None:
         """Start pacing; `origin_sample` is the stream counter of the first batch (realtime: due at once)."""

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from grid_sim import topics
+from grid_sim.discovery import expected_specs
 from grid_sim.domains import claim_domain
 from grid_sim.supervisor import ProcessSpec, supervise
 
@@ -65,8 +67,20 @@ DEFAULT_RELAYS = (
 )
 
 
+LOGGER, RECORDER = "comparison_logger", "mcap_recorder"
+
+
 def consumers(args: argparse.Namespace, relays: Sequence[Relay] = DEFAULT_RELAYS) -> list[str]:
-    return [r.relay_id for r in relays] + (["mcap_recorder"] if args.record else [])
+    """Whom the source waits for: the relays and the recorder (stream consumers), the logger (ready only)."""
+    return [r.relay_id for r in relays] + [LOGGER] + ([RECORDER] if args.record else [])
+
+
+def _expected(source: str, relays: Sequence[Relay], source_topics: Sequence[str]) -> list[str]:
+    """Who must be discovered before a logger or recorder reports ready (see grid_sim.discovery)."""
+    wanted = {t: [source] for t in source_topics}
+    for t in (topics.TRIPS, topics.RELAY_STATE):
+        wanted.setdefault(t, []).extend(r.relay_id for r in relays)
+    return expected_specs(wanted)
 
 
 def default_graph(args: argparse.Namespace, out_dir: Path, relays: Sequence[Relay] = DEFAULT_RELAYS) -> list[NodeSpec]:
@@ -79,8 +93,9 @@ def default_graph(args: argparse.Namespace, out_dir: Path, relays: Sequence[Rela
     return [source, *consumer_nodes(args, out_dir, relays)]
 
 
-def consumer_nodes(args: argparse.Namespace, out_dir: Path, relays: Sequence[Relay] = DEFAULT_RELAYS) -> list[NodeSpec]:
-    """The relays, the logger and (with args.record) the recorder: what listens to a stream."""
+def consumer_nodes(args: argparse.Namespace, out_dir: Path, relays: Sequence[Relay] = DEFAULT_RELAYS,
+                   source: str = "grid_sim") -> list[NodeSpec]:
+    """The relays, the logger and (with args.record) the recorder: what listens to `source`'s stream."""
     realtime = args.pacing == "realtime"
     nodes = []
     for r in relays:
@@ -91,11 +106,13 @@ def consumer_nodes(args: argparse.Namespace, out_dir: Path, relays: Sequence[Rel
         nodes.append(NodeSpec(r.relay_id, "iq_relay.nodes.relay", (r.kind,), params=dict(
             relay_id=r.relay_id, stall_timeout_s=0.1 if realtime else 0.0,
             progress_every_batches=1000 if realtime else PROGRESS_EVERY_MAX, **r.params), respawn=True))
-    nodes.append(NodeSpec("comparison_logger", "iq_relay.nodes.logger", params=dict(
-        out_dir=str(out_dir), exit_after_cases=1), ends_run=True))
+    nodes.append(NodeSpec(LOGGER, "iq_relay.nodes.logger", params=dict(
+        out_dir=str(out_dir), exit_after_cases=1,
+        expect_publishers=_expected(source, relays, [topics.FAULT_EVENTS])), ends_run=True))
     if args.record:
-        nodes.append(NodeSpec("mcap_recorder", "iq_relay.nodes.recorder", params=dict(
-            output_dir=str(out_dir / "bag"), progress_every_batches=1000 if realtime else PROGRESS_EVERY_MAX)))
+        nodes.append(NodeSpec(RECORDER, "iq_relay.nodes.recorder", params=dict(
+            output_dir=str(out_dir / "bag"), progress_every_batches=1000 if realtime else PROGRESS_EVERY_MAX,
+            expect_publishers=_expected(source, relays, [topics.SAMPLED_VALUES, topics.FAULT_EVENTS]))))
     return nodes
 
 

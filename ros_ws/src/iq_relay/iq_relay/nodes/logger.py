@@ -21,8 +21,9 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from grid_sim import topics
+from grid_sim.discovery import NOT_GATING, missing_publishers, parse_expected
 from grid_sim.runtime import run_nodes
-from iq_msgs.msg import FaultEvent, RelayState, Trip
+from iq_msgs.msg import FaultEvent, RelayState, StreamProgress, Trip
 from iq_relay.comparison import ZONE1_REACH, CaseInfo, ComparisonRow, format_table, judge, write_json, write_rows
 
 __all__ = ["ComparisonLogger", "main"]
@@ -43,6 +44,18 @@ class ComparisonLogger(Node):
             description="end the node after this many cases (0: run until stopped)"))
         self.declare_parameter("outage_timeout_s", 0.3, ParameterDescriptor(
             description="a relay whose RelayState stops for this long while others go on is out of service"))
+        self.declare_parameter("arrivals_file", "", ParameterDescriptor(
+            description="if set, each live trip's arrival (CLOCK_MONOTONIC ns) is written to this JSON file at "
+                        "the end, for latency measurements (scripts/bench graph)"))
+        self._arrivals_file = str(self.get_parameter("arrivals_file").value)
+        self.arrivals: list[dict[str, Any]] = []
+        self.declare_parameter("expect_publishers", [""], ParameterDescriptor(
+            description="TOPIC:NODE entries: announce ready (StreamProgress, not gating the stream) only once "
+                        "each is discovered, so no relay's trip or state is missed (grid_sim.discovery)"))
+        self._expected = parse_expected(self.get_parameter("expect_publishers").value)
+        self._announced = False
+        self._waiting_logged = 0.0
+        self._ready_pub = self.create_publisher(StreamProgress, topics.STREAM_PROGRESS, topics.EVENTS_QOS)
         self._outage_timeout_s = float(self.get_parameter("outage_timeout_s").value)
         self._last_state: dict[str, tuple[float, int]] = {}  # relay: (monotonic s, sample) of its last state
         self._state_interval: dict[str, float] = {}  # relay: its usual time between states (running mean)
@@ -60,6 +73,10 @@ class ComparisonLogger(Node):
         self._inception: int | None = None
         self._cleared: int | None = None  # first breaker pole opening of the case
         self._first_trip: dict[tuple[str, str, str], int] = {}
+        # Trips that came before their case's start event: DDS orders each writer's messages, not
+        # those of different writers, so a relay's trip can overtake the simulator's CASE_START
+        # (seen when the logger discovers the simulator after the relays).
+        self._early_trips: list[Trip] = []
         self._closing_at: float | None = None
         self._end: int | None = None
         self.cases_done = 0
@@ -70,11 +87,30 @@ class ComparisonLogger(Node):
         self.create_subscription(RelayState, topics.RELAY_STATE, self._on_state, topics.STATE_QOS)
         self.create_timer(0.05, self._close_if_settled)
         self.create_timer(0.05, self._check_outages)
+        self.create_timer(0.02, self._announce_when_ready)
+        self._announce_when_ready()
+
+    def _announce_when_ready(self) -> None:
+        if self._announced:
+            return
+        waiting = missing_publishers(self, self._expected)
+        if waiting:
+            now = time.monotonic()
+            if now - self._waiting_logged > 2.0:
+                self._waiting_logged = now
+                self.get_logger().info(f"waiting for {', '.join(waiting)}")
+            return
+        self._announced = True
+        self._ready_pub.publish(StreamProgress(consumer=self.get_name(), next_sample=NOT_GATING))
 
     def _on_event(self, msg: FaultEvent) -> None:
         if msg.event == FaultEvent.EVENT_CASE_START and (self._case is None or msg.case_id != self._case.case_id):
             self._close_case()
             self._case, self._inception, self._cleared, self._first_trip = msg, None, None, {}
+            early, self._early_trips = self._early_trips, []
+            for trip in early:
+                if trip.sample >= msg.sample:
+                    self._count_trip(trip)
         elif msg.event == FaultEvent.EVENT_FAULT_INCEPTION:
             self._inception = int(msg.inception_sample)
         elif msg.event == FaultEvent.EVENT_BREAKER_OPEN and self._cleared is None:
@@ -84,8 +120,17 @@ class ComparisonLogger(Node):
             self._closing_at = time.monotonic()
 
     def _on_trip(self, msg: Trip) -> None:
+        if self._arrivals_file:
+            self.arrivals.append({"monotonic_ns": time.monotonic_ns(), "relay_id": msg.relay_id,
+                                  "element": msg.element, "sample": int(msg.sample), "operate": bool(msg.operate)})
+        self._elements.add((msg.relay_id, msg.element, msg.criterion))
+        if self._case is None:
+            self._early_trips.append(msg)
+        else:
+            self._count_trip(msg)
+
+    def _count_trip(self, msg: Trip) -> None:
         key = (msg.relay_id, msg.element, msg.criterion)
-        self._elements.add(key)
         if msg.operate and key not in self._first_trip:
             self._first_trip[key] = int(msg.sample)
 
@@ -152,6 +197,8 @@ class ComparisonLogger(Node):
 
     def finish(self) -> None:
         self._close_case()
+        if self._arrivals_file:
+            write_json(Path(self._arrivals_file), self.arrivals)
         for relay, sample in self._down.items():  # still out at the end
             self.outages.append({"case_id": "", "relay": relay, "last_sample_before": sample, "first_sample_after": None})
         if self.outages:

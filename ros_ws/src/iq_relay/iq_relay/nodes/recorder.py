@@ -28,12 +28,13 @@ from rclpy.event_handler import QoSMessageLostInfo, SubscriptionEventCallbacks, 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
+from grid_sim import sv_cdr
 from grid_sim import topics as lab_topics
+from grid_sim.discovery import missing_publishers, parse_expected
 from grid_sim.runtime import run_nodes
-from iq_msgs.msg import SampledValues, StreamProgress
+from iq_msgs.msg import StreamProgress
 from iq_relay.bag import BagWriter, UnknownMessageTypeError, header_stamp_ns, load_schema, message_class, \
     offered_qos_yaml
 
@@ -106,6 +107,12 @@ class McapRecorder(Node):
             description="publish StreamProgress every this many recorded batches, so the simulator in max "
                         "pacing never outruns the recorder (0: never)")).value
         self._progress_every = int(every)
+        self._expected = parse_expected(self.declare_parameter("expect_publishers", [""], ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+            description="TOPIC:NODE entries: report ready only once each is discovered (grid_sim.discovery)"
+        )).value)
+        self._ready = False
+        self._waiting_logged = 0.0
         self._progress_pub = self.create_publisher(StreamProgress, lab_topics.STREAM_PROGRESS, lab_topics.EVENTS_QOS)
         self._sv_batches = 0
         self._next_sample, self._reported, self._sv_id = 0, -1, ""
@@ -125,8 +132,7 @@ class McapRecorder(Node):
         for topic, type_name, qos in _LAB_TOPICS:
             if not self._wanted or topic in self._wanted:
                 self._subscribe(topic, type_name, (), offered=qos)
-        if self._progress_every:
-            self._publish_progress(0)
+        self._check_ready()
         self._discover()
         self.get_logger().info(f"recording to {self._bag.mcap_path}")
 
@@ -179,16 +185,37 @@ class McapRecorder(Node):
         self._bag.write(topic, data, log_time_ns=stamp_ns, publish_time_ns=stamp_ns)
         gaps = self._gaps.get(topic)
         if gaps is not None:
-            batch = deserialize_message(data, SampledValues)
-            gaps.observe(batch.first_sample, len(batch.va))
+            try:
+                frame = sv_cdr.decode(data)
+            except sv_cdr.CdrError as exc:  # recorded as it came; the relays refuse it
+                self.get_logger().warning(f"unreadable message on {topic} recorded as it is: {exc}")
+                return
+            n = frame.lengths[0]
+            gaps.observe(frame.first_sample, n)
             self._sv_batches += 1
-            self._next_sample, self._sv_id = batch.first_sample + len(batch.va), batch.sv_id
-            if self._progress_every and self._sv_batches % self._progress_every == 0:
-                self._publish_progress(self._next_sample, batch.sv_id)
+            self._next_sample, self._sv_id = frame.first_sample + n, frame.sv_id
+            if self._ready and self._progress_every and self._sv_batches % self._progress_every == 0:
+                self._publish_progress(self._next_sample, frame.sv_id)
+
+    def _check_ready(self) -> None:
+        """Ready (the first progress report) once every expected publisher is discovered."""
+        if self._ready:
+            return
+        waiting = missing_publishers(self, self._expected)
+        if waiting:
+            now = time.monotonic()
+            if now - self._waiting_logged > 2.0:
+                self._waiting_logged = now
+                self.get_logger().info(f"waiting for {', '.join(waiting)}")
+            return
+        self._ready = True
+        if self._progress_every:
+            self._publish_progress(self._next_sample, self._sv_id)
 
     def _flush_progress(self) -> None:
         """Progress not yet reported goes out (a producer in max pacing waits for the stream's end)."""
-        if self._progress_every and self._next_sample > self._reported:
+        self._check_ready()
+        if self._ready and self._progress_every and self._next_sample > self._reported:
             self._publish_progress(self._next_sample, self._sv_id)
 
     def _publish_progress(self, next_sample: int, sv_id: str = "") -> None:
