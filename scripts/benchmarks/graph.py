@@ -5,9 +5,10 @@
 1. latency: a paced 5 kHz stream in 1 ms batches (a stored SG fault case,
    0.2 s pre-fault + 0.15 s fault, repeated with a continuous sample counter)
    goes to relay processes (TD21 time, TD21 threshold, quadrilateral); each
-   Trip's latency is its arrival at the listener (the logger's place) minus the
-   publish time of the batch holding its deciding sample. Same process, same
-   monotonic clock for both ends.
+   Trip's latency is its arrival at the comparison logger (its own process,
+   which notes the CLOCK_MONOTONIC arrival) minus the publish time of the
+   batch holding its deciding sample (CLOCK_MONOTONIC too: one clock for all
+   processes of the machine).
 2. soak: the whole graph (grid_sim realtime, three relays, logger, recorder)
    for --soak-minutes of simulated = wall time; recorder loss, batch departure
    lateness and CPU per node process.
@@ -52,25 +53,25 @@ def latency(segments: int, relays: tuple = RELAYS) -> None:
     v = np.tile(rec.v, (segments, 1))
     i = np.tile(rec.i, (segments, 1))
     epoch = time.time_ns() // 10**9 * 10**9
+    arrivals_file = Path(tempfile.mkdtemp(prefix="iq_latency_")) / "trip_arrivals.json"
     procs = []
     for relay_id, kind, criterion in relays:
         args = ["-p", f"relay_id:={relay_id}", "-p", "stall_timeout_s:=0.1", "-p", "progress_every_batches:=10000"]
         if criterion:
             args += ["-p", f"criterion:={criterion}"]
         procs.append(start("iq_relay.nodes.relay", kind, "--ros-args", "-r", f"__node:={relay_id}", *args))
+    # The trips' arrival is taken where they are used: in the comparison logger's own process.
+    procs.append(start("iq_relay.nodes.logger", "--ros-args", "-p", f"arrivals_file:={arrivals_file}",
+                       "-p", "exit_after_cases:=0", "-p", f"out_dir:={arrivals_file.parent}"))
     try:
         with Spinner("latency_bench") as s:
-            trips = s.collect(topics.TRIPS, Trip, topics.EVENTS_QOS)
-            arrivals: list[int] = []
+            trips = s.collect(topics.TRIPS, Trip, topics.EVENTS_QOS)  # a count to check the logger's against
             progress = s.collect(topics.STREAM_PROGRESS, StreamProgress, topics.EVENTS_QOS)
-
-            def on_trip(_msg: Trip) -> None:
-                arrivals.append(time.monotonic_ns())
-
-            s.node.create_subscription(Trip, topics.TRIPS, on_trip, topics.EVENTS_QOS)
             pub = s.node.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
             s.wait_for(lambda: len({p.consumer for p in progress}) == len(relays), 60, "the relays")
             s.wait_for(lambda: pub.get_subscription_count() >= len(relays), 30, "matched subscriptions")
+            s.wait_for(lambda: s.node.count_subscribers(topics.TRIPS) >= 2, 30, "the logger")
+            time.sleep(1.0)  # relay-logger discovery; the trip counts below show whether it completed
             n_batches = v.shape[0] // BATCH
             published = np.zeros(n_batches, dtype=np.int64)
             t0 = time.monotonic_ns()
@@ -78,7 +79,7 @@ def latency(segments: int, relays: tuple = RELAYS) -> None:
                 due = t0 + b * 1_000_000
                 wait_ns = due - time.monotonic_ns()
                 if wait_ns > 0:
-                    time.sleep(wait_ns / 1e9)  # sleeping releases the GIL for the listener thread
+                    time.sleep(wait_ns / 1e9)
                 k = b * BATCH
                 msg = SampledValues(sv_id="BENCH", conf_rev=1, first_sample=k, sample_rate_hz=FS)
                 msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(sample_stamp_ns(epoch, k, FS))
@@ -87,16 +88,19 @@ def latency(segments: int, relays: tuple = RELAYS) -> None:
                 published[b] = time.monotonic_ns()
                 pub.publish(msg)
             time.sleep(1.0)
-            with s.lock:
-                got = list(zip(trips, arrivals))
+            sent = len(snapshot(trips, s.lock))
     finally:
         for p in procs:
             p.send_signal(2)
             finish(p)
-    trip_lat = np.array([(t_arr - published[t.sample // BATCH]) / 1e3 for t, t_arr in got if t.operate])
+    arrivals = json.loads(arrivals_file.read_text()) if arrivals_file.exists() else []
+    np.save(arrivals_file.parent / "published.npy", published)
+    trip_lat = np.array([(a["monotonic_ns"] - published[a["sample"] // BATCH]) / 1e3 for a in arrivals
+                         if a["operate"]])
     late = (published - (t0 + np.arange(n_batches) * 1_000_000)) / 1e3
-    print(json.dumps({"bench": "graph.trip_latency_us", "trips": int(trip_lat.size), **percentiles(trip_lat),
-                      "goal_p99_us": 1000.0}), flush=True)
+    print(json.dumps({"bench": "graph.trip_latency_us", "relays": [r[0] for r in relays], "trips": int(trip_lat.size),
+                      "trips_and_resets_published": sent, "trips_and_resets_at_logger": len(arrivals),
+                      **(percentiles(trip_lat) if trip_lat.size else {}), "goal_p99_us": 1000.0}), flush=True)
     print(json.dumps({"bench": "graph.publisher_lateness_us", "batches": int(n_batches), **percentiles(late)}),
           flush=True)
 
