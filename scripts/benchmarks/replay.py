@@ -6,7 +6,8 @@ Records one run of the graph (SG, internal fault near the end, open loop, max
 pacing) and replays its bag with each --batch-samples (0: the recorded 1 ms
 messages byte for byte); prints the replay node's own figure, stream seconds
 per wall second from the first batch out to the last relay through it (process
-start-up excluded), and checks that the decisions equal the live ones.
+start-up excluded; load_s is the replay node's reading and re-batching of the
+bag, done while the relays start), and checks that the decisions equal the live ones.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ def main() -> int:
                          if line.startswith("{") and '"x_realtime"' in line), {})
             print(json.dumps({"bench": "replay.max", "batch_samples": n, "stream_s": node.get("stream_s"),
                               "wall_s": node.get("wall_s"), "x_realtime": node.get("x_realtime"), "goal_x": 50,
+                              "load_s": node.get("load_s"),
                               "decisions_equal_live": trips(out / "bag") == reference, "exit_code": run.returncode}),
                   flush=True)
     finally:

@@ -55,6 +55,7 @@ def bag_items(path: Path, damage: list[str], batch_samples: int = 0) -> Iterator
     sample; 0 publishes the recorded messages byte for byte.
     """
     pending: list[sv_cdr.SvFrame] = []
+    pending_samples = 0
     for record in read_bag(path, on_damage=lambda exc: damage.append(str(exc))):
         if record.topic == topics.SAMPLED_VALUES:
             try:
@@ -66,22 +67,23 @@ def bag_items(path: Path, damage: list[str], batch_samples: int = 0) -> Iterator
                 # goes out as it is, for the relays to refuse.
                 if pending:
                     yield _joined(pending)
-                    pending = []
+                    pending, pending_samples = [], 0
                 yield (ReplayItem(record.topic, record.data) if frame is None else
                        ReplayItem(record.topic, record.data, frame.first_sample, frame.samples.shape[0],
                                   frame.sample_rate_hz))
                 continue
             if pending and not _continues(pending[-1], frame):
                 yield _joined(pending)
-                pending = []
+                pending, pending_samples = [], 0
             pending.append(frame)
-            if sum(f.samples.shape[0] for f in pending) >= batch_samples:
+            pending_samples += frame.samples.shape[0]
+            if pending_samples >= batch_samples:
                 yield _joined(pending)
-                pending = []
+                pending, pending_samples = [], 0
         elif record.topic == topics.FAULT_EVENTS:
             if pending:
                 yield _joined(pending)
-                pending = []
+                pending, pending_samples = [], 0
             yield ReplayItem(record.topic, record.data)
     if pending:
         yield _joined(pending)
@@ -150,13 +152,19 @@ class ReplayNode(Node):
         if not path.exists():
             raise FileNotFoundError(f"nothing to replay at {path}")
         self.damage: list[str] = []
+        # The whole recording is read (and re-batched) now, while the consumers start, so that the
+        # stream goes out at the pace of its consumers, not of the reader (the bag reader holds the
+        # whole file in memory anyway). load_s in the final report says what that took.
+        loading = time.monotonic()
         if path.suffix.lower() == ".cfg":
             if not p["channel_map"]:
                 raise ValueError("a COMTRADE replay needs channel_map (va=...,vb=...,vc=...,ia=...,ib=...,ic=...)")
-            self._items = comtrade_items(path, p["channel_map"], float(p["sample_rate_hz"]), int(p["batch_size"]),
-                                         self.damage)
+            items = list(comtrade_items(path, p["channel_map"], float(p["sample_rate_hz"]), int(p["batch_size"]),
+                                        self.damage))
         else:
-            self._items = bag_items(path, self.damage, int(p["batch_samples"]))
+            items = list(bag_items(path, self.damage, int(p["batch_samples"])))
+        self.load_s = time.monotonic() - loading
+        self._items = iter(items)
         self._p = p
         self._pending: ReplayItem | None = None
         self._held_end: bytes | None = None  # the case end, announced once the consumers are through
@@ -243,7 +251,8 @@ class ReplayNode(Node):
 
     def finish(self) -> None:
         self.get_logger().info(f"replayed {self.batches_sent} batches")
-        report: dict[str, Any] = {"node": self.get_name(), "replayed_batches": self.batches_sent, "damage": self.damage}
+        report: dict[str, Any] = {"node": self.get_name(), "replayed_batches": self.batches_sent, "damage": self.damage,
+                                  "load_s": round(self.load_s, 3)}
         if self.pacer is not None and self.pacer.started_ns is not None and self._finished_at is not None:
             # Speed of the stream itself, from the first batch out to the last consumer through it.
             stream_s = (self._end_sample - self.pacer.origin_sample) / self.pacer.sample_rate_hz
