@@ -53,11 +53,8 @@ CASES = [
 ]
 
 
-# Known intermittent defect (about 2 runs in 10 here): DDS discovery between the recorder and one
-# relay process sometimes never completes, and the bag then lacks that relay's messages although the
-# simulator and the logger received them. Until that is fixed, a run is retried; a decision that
-# differs from the cores every time still fails.
-@pytest.mark.flaky(reruns=2, reruns_delay=1)
+# No retry: the recorder and the logger report ready only once they see every relay (grid_sim.discovery),
+# which ended the intermittent runs whose bag or table lacked a relay.
 @pytest.mark.parametrize("source, m_f, r_f", CASES)
 def test_live_decisions_equal_the_cores_offline_and_the_bag_holds_everything(tmp_path: Path, source: str, m_f: float,
                                                                             r_f: float) -> None:

@@ -10,6 +10,13 @@ from a C++ event queue instead of rebuilding a Python wait set of every
 entity on each wake-up; measured here it halves a relay's CPU at 1 kHz batches
 (455 µs against 910 µs a batch). IQ_LAB_EXECUTOR=single selects the classic
 SingleThreadedExecutor.
+
+IQ_LAB_RT_PRIORITY=N (1-99) runs the process under SCHED_FIFO at priority N,
+set before rclpy starts so that the middleware's threads inherit it: the way a
+hardware-in-the-loop bench keeps a protection path's wake-ups on time when
+the machine is busy (it needs CAP_SYS_NICE; without, a warning and normal
+scheduling). Every lab process sleeps between messages, so a real-time
+priority cannot starve the machine unless a callback loops.
 """
 
 from __future__ import annotations
@@ -57,6 +64,25 @@ def descriptor(description: str, lo: float | None = None, hi: float | None = Non
     return d
 
 
+def apply_rt_priority(value: str | None = None) -> int:
+    """SCHED_FIFO at IQ_LAB_RT_PRIORITY (see the module docstring); returns the priority in effect (0: none)."""
+    value = os.environ.get("IQ_LAB_RT_PRIORITY", "") if value is None else value
+    if not value or value == "0":
+        return 0
+    try:
+        priority = int(value)
+    except ValueError:
+        priority = -1
+    if not 1 <= priority <= 99:
+        raise ValueError(f"IQ_LAB_RT_PRIORITY must be an integer in 1..99 (0 or empty: off), got {value!r}")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        print(f"warning: IQ_LAB_RT_PRIORITY={priority} not applied ({exc}); normal scheduling", file=sys.stderr)
+        return 0
+    return priority
+
+
 def make_executor() -> Any:
     """The process's one executor: rclpy's EventsExecutor, or with IQ_LAB_EXECUTOR=single the
     SingleThreadedExecutor (see the module docstring)."""
@@ -93,6 +119,7 @@ def spin_until_done(executor: SingleThreadedExecutor, nodes: Sequence[Node], sto
 def run_nodes(make_nodes: Callable[[], Sequence[Node]], argv: Sequence[str] | None = None,
               *, any_done: bool = False, done_when: Sequence[str] | None = None) -> int:
     """Run nodes in this process on one executor until done or interrupted; return the exit code."""
+    apply_rt_priority()
     rclpy.init(args=list(argv) if argv is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()

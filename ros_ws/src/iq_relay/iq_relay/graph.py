@@ -123,7 +123,10 @@ def run(nodes: Sequence[NodeSpec], single_process: bool, report_cpu: bool = Fals
 def _run_processes(nodes: Sequence[NodeSpec], report_cpu: bool = False) -> int:
     # The recorder starts first, so that it is subscribed before anything is published.
     ordered = sorted(nodes, key=lambda n: n.module != "iq_relay.nodes.recorder")
+    # IQ_LAB_RT_PRIORITY (--rt-priority) is for the protection path: the source, the relays and the
+    # logger. The recorder's chunk compression would only preempt them.
     return supervise([ProcessSpec(n.name, [sys.executable, "-m", n.module, *n.args, *n.ros_args()],
+                                  env={"IQ_LAB_RT_PRIORITY": "0"} if n.module == "iq_relay.nodes.recorder" else {},
                                   ends_run=n.ends_run, respawn=n.respawn) for n in ordered], report_cpu=report_cpu)
 
 
@@ -176,12 +179,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-record", dest="record", action="store_false", help="do not record to MCAP")
     p.add_argument("--single-process", action="store_true", help="all nodes in this process on one executor")
     p.add_argument("--report-cpu", action="store_true", help="print each node process's CPU use at the end")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run the source, relays and logger under SCHED_FIFO priority N (1-99; needs "
+                        "CAP_SYS_NICE), for realtime runs on a busy machine (sets IQ_LAB_RT_PRIORITY)")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: out/<time>_<case>)")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.rt_priority is not None:
+        if not 0 <= args.rt_priority <= 99:
+            parser.error(f"--rt-priority must be in 0..99 (0: off), got {args.rt_priority}")
+        os.environ["IQ_LAB_RT_PRIORITY"] = str(args.rt_priority)
     stamp = _dt.datetime.now().strftime("%Y%m%d_%H%M%S")
     out_dir = args.out or Path("out") / f"{stamp}_{args.source}_{args.fault}_m{args.mf:g}_r{args.rf:g}"
     return run_in_own_domain("run", out_dir, lambda: default_graph(args, out_dir.resolve()), args.single_process,

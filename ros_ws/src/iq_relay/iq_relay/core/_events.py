@@ -27,18 +27,19 @@ def edge_events(element: str, operated: np.ndarray, previous: np.ndarray, sample
                 fs_hz: float, criterion: str | None = None,
                 disturbance_sample: int = -1) -> list[TripEvent]:
     """Events at the rising (operate) and falling (reset) edges of `operated` (n, 6)."""
-    before = np.vstack((previous[None, :], operated[:-1]))
-    changed = operated != before
+    # Plain lists: a batch holds a few samples, for which numpy's per-call cost dominates (this runs
+    # on the batch that decides a trip, in front of its publication).
+    last = previous.tolist()
     events: list[TripEvent] = []
-    for k in np.flatnonzero(changed.any(axis=1)):
-        sample = sample_start + int(k)
-        since = (sample - disturbance_sample) / fs_hz if disturbance_sample >= 0 else None
-        for operate in (True, False):
-            mask = changed[k] & (operated[k] == operate)
-            if mask.any():
-                events.append(TripEvent(element, sample, sample / fs_hz,
-                                        tuple(LOOPS[j] for j in np.flatnonzero(mask)), operate,
-                                        criterion, since))
+    for k, row in enumerate(operated.tolist()):
+        if row != last:
+            sample = sample_start + k
+            since = (sample - disturbance_sample) / fs_hz if disturbance_sample >= 0 else None
+            for operate in (True, False):
+                loops = tuple(LOOPS[j] for j in range(len(row)) if row[j] != last[j] and row[j] == operate)
+                if loops:
+                    events.append(TripEvent(element, sample, sample / fs_hz, loops, operate, criterion, since))
+            last = row
     return events
 
 
