@@ -18,10 +18,11 @@ its announcement but never for its progress.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-__all__ = ["NOT_GATING", "parse_expected", "missing_publishers", "expected_specs"]
+__all__ = ["NOT_GATING", "parse_expected", "missing_publishers", "expected_specs", "ReadyGate"]
 
 NOT_GATING = 2**64 - 1  # StreamProgress.next_sample of a consumer that is ready and never gates
 
@@ -51,3 +52,26 @@ def missing_publishers(node: Any, expected: Mapping[str, frozenset[str]]) -> lis
         seen = {info.node_name for info in node.get_publishers_info_by_topic(topic)}
         out += [f"{name} on {topic}" for name in sorted(names - seen)]
     return out
+
+
+class ReadyGate:
+    """Latches open once `node` sees every expected publisher; says whom it waits for every 2 s."""
+
+    LOG_EVERY_S = 2.0
+
+    def __init__(self, node: Any, expected_specs: Iterable[str]) -> None:
+        self._node = node
+        self._expected = parse_expected(expected_specs)
+        self._logged_at = float("-inf")
+        self.open = False
+
+    def check(self) -> bool:
+        """True from the first call at which nothing is missing on."""
+        if not self.open:
+            waiting = missing_publishers(self._node, self._expected)
+            if not waiting:
+                self.open = True
+            elif time.monotonic() - self._logged_at > self.LOG_EVERY_S:
+                self._logged_at = time.monotonic()
+                self._node.get_logger().info(f"waiting for {', '.join(waiting)}")
+        return self.open

@@ -21,7 +21,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from grid_sim import topics
-from grid_sim.discovery import NOT_GATING, missing_publishers, parse_expected
+from grid_sim.discovery import NOT_GATING, ReadyGate
 from grid_sim.runtime import run_nodes
 from iq_msgs.msg import FaultEvent, RelayState, StreamProgress, Trip
 from iq_relay.comparison import ZONE1_REACH, CaseInfo, ComparisonRow, format_table, judge, write_json, write_rows
@@ -52,9 +52,8 @@ class ComparisonLogger(Node):
         self.declare_parameter("expect_publishers", [""], ParameterDescriptor(
             description="TOPIC:NODE entries: announce ready (StreamProgress, not gating the stream) only once "
                         "each is discovered, so no relay's trip or state is missed (grid_sim.discovery)"))
-        self._expected = parse_expected(self.get_parameter("expect_publishers").value)
+        self._gate = ReadyGate(self, self.get_parameter("expect_publishers").value)
         self._announced = False
-        self._waiting_logged = 0.0
         self._ready_pub = self.create_publisher(StreamProgress, topics.STREAM_PROGRESS, topics.EVENTS_QOS)
         self._outage_timeout_s = float(self.get_parameter("outage_timeout_s").value)
         self._last_state: dict[str, tuple[float, int]] = {}  # relay: (monotonic s, sample) of its last state
@@ -91,14 +90,7 @@ class ComparisonLogger(Node):
         self._announce_when_ready()
 
     def _announce_when_ready(self) -> None:
-        if self._announced:
-            return
-        waiting = missing_publishers(self, self._expected)
-        if waiting:
-            now = time.monotonic()
-            if now - self._waiting_logged > 2.0:
-                self._waiting_logged = now
-                self.get_logger().info(f"waiting for {', '.join(waiting)}")
+        if self._announced or not self._gate.check():
             return
         self._announced = True
         self._ready_pub.publish(StreamProgress(consumer=self.get_name(), next_sample=NOT_GATING))

@@ -32,7 +32,7 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from grid_sim import sv_cdr
 from grid_sim import topics as lab_topics
-from grid_sim.discovery import missing_publishers, parse_expected
+from grid_sim.discovery import ReadyGate
 from grid_sim.runtime import run_nodes
 from iq_msgs.msg import StreamProgress
 from iq_relay.bag import BagWriter, UnknownMessageTypeError, header_stamp_ns, load_schema, message_class, \
@@ -107,12 +107,11 @@ class McapRecorder(Node):
             description="publish StreamProgress every this many recorded batches, so the simulator in max "
                         "pacing never outruns the recorder (0: never)")).value
         self._progress_every = int(every)
-        self._expected = parse_expected(self.declare_parameter("expect_publishers", [""], ParameterDescriptor(
+        self._gate = ReadyGate(self, self.declare_parameter("expect_publishers", [""], ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
             description="TOPIC:NODE entries: report ready only once each is discovered (grid_sim.discovery)"
         )).value)
         self._ready = False
-        self._waiting_logged = 0.0
         self._progress_pub = self.create_publisher(StreamProgress, lab_topics.STREAM_PROGRESS, lab_topics.EVENTS_QOS)
         self._sv_batches = 0
         self._next_sample, self._reported, self._sv_id = 0, -1, ""
@@ -199,14 +198,7 @@ class McapRecorder(Node):
 
     def _check_ready(self) -> None:
         """Ready (the first progress report) once every expected publisher is discovered."""
-        if self._ready:
-            return
-        waiting = missing_publishers(self, self._expected)
-        if waiting:
-            now = time.monotonic()
-            if now - self._waiting_logged > 2.0:
-                self._waiting_logged = now
-                self.get_logger().info(f"waiting for {', '.join(waiting)}")
+        if self._ready or not self._gate.check():
             return
         self._ready = True
         if self._progress_every:
