@@ -21,6 +21,7 @@ priority cannot starve the machine unless a callback loops.
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -137,6 +138,10 @@ def run_nodes(make_nodes: Callable[[], Sequence[Node]], argv: Sequence[str] | No
         nodes = make_nodes()
         for node in nodes:
             executor.add_node(node)
+        # Everything built so far (modules, type support, compiled kernels, the nodes) lives as long as
+        # the process: out of the collector's way, so that a full collection during the run walks only
+        # what the run allocates and does not stall a callback for milliseconds.
+        gc.freeze()
         spin_until_done(executor, nodes, stop, any_done=any_done, done_when=done_when)
     except Exception as exc:  # a node's failure ends the process with a clear message and code
         print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
