@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -34,8 +35,8 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from _procs import finish, start  # noqa: E402
-from _ros import Spinner, snapshot  # noqa: E402
-from grid_sim import topics  # noqa: E402
+from _ros import Spinner  # noqa: E402
+from grid_sim import sv_cdr, topics  # noqa: E402
 from grid_sim.domains import claim_domain  # noqa: E402
 from grid_sim.emt import Scenario, simulate  # noqa: E402
 from grid_sim.timebase import sample_stamp_ns, split_ns  # noqa: E402
@@ -78,14 +79,19 @@ def latency(segments: int, relays: tuple = RELAYS, rt_priority: int = 0) -> None
                        "-p", "exit_after_cases:=0", "-p", f"out_dir:={arrivals_file.parent}", env=rt))
     try:
         with Spinner("latency_bench") as s:
-            trips = s.collect(topics.TRIPS, Trip, topics.EVENTS_QOS)  # a count to check the logger's against
+            # No trip subscription here: a second reader would only slow the relays' trip writers.
             progress = s.collect(topics.STREAM_PROGRESS, StreamProgress, topics.EVENTS_QOS)
             pub = s.node.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
             s.wait_for(lambda: {p.consumer for p in progress} >= {r[0] for r in relays}, 60, "the relays")
             s.wait_for(lambda: pub.get_subscription_count() >= len(relays), 30, "matched subscriptions")
-            s.wait_for(lambda: s.node.count_subscribers(topics.TRIPS) >= 2, 30, "the logger")
+            s.wait_for(lambda: s.node.count_subscribers(topics.TRIPS) >= 1, 30, "the logger")
             time.sleep(1.0)  # relay-logger discovery; the trip counts below show whether it completed
             n_batches = v.shape[0] // BATCH
+            # Serialised beforehand, as grid_sim does before each publish (grid_sim.sv_cdr).
+            batches = [sv_cdr.encode(stamp_sec=sec, stamp_nanosec=nsec, frame_id="bus1", sv_id="BENCH", conf_rev=1,
+                                     first_sample=k, sample_rate_hz=FS, v=v[k:k + BATCH], i=i[k:k + BATCH])
+                       for k in range(0, n_batches * BATCH, BATCH)
+                       for sec, nsec in [split_ns(sample_stamp_ns(epoch, k, FS))]]
             published = np.zeros(n_batches, dtype=np.int64)
             t0 = time.monotonic_ns()
             for b in range(n_batches):
@@ -93,19 +99,16 @@ def latency(segments: int, relays: tuple = RELAYS, rt_priority: int = 0) -> None
                 wait_ns = due - time.monotonic_ns()
                 if wait_ns > 0:
                     time.sleep(wait_ns / 1e9)
-                k = b * BATCH
-                msg = SampledValues(sv_id="BENCH", conf_rev=1, first_sample=k, sample_rate_hz=FS)
-                msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(sample_stamp_ns(epoch, k, FS))
-                msg.va, msg.vb, msg.vc = (v[k:k + BATCH, j].tolist() for j in range(3))
-                msg.ia, msg.ib, msg.ic = (i[k:k + BATCH, j].tolist() for j in range(3))
                 published[b] = time.monotonic_ns()
-                pub.publish(msg)
+                pub.publish(batches[b])
             time.sleep(1.0)
-            sent = len(snapshot(trips, s.lock))
     finally:
+        logs = []
         for p in procs:
             p.send_signal(2)
-            finish(p)
+            logs.append(finish(p)[2])
+    # What the relays published, from their log lines, to check the logger's count against.
+    sent = sum(len(re.findall(r"\]: \S+ (?:trip|reset) ", err)) for err in logs)
     arrivals = json.loads(arrivals_file.read_text()) if arrivals_file.exists() else []
     trip_lat = np.array([(a["monotonic_ns"] - published[a["sample"] // BATCH]) / 1e3 for a in arrivals
                          if a["operate"] and a["sample"] >= counted_from])
@@ -126,7 +129,7 @@ def echo_node(name: str) -> int:
     """
     from rclpy.node import Node
 
-    from grid_sim import sv_cdr
+    from grid_sim.fastlog import FastLogger
     from grid_sim.runtime import run_nodes
 
     class Echo(Node):
@@ -137,11 +140,13 @@ def echo_node(name: str) -> int:
             self.create_subscription(SampledValues, topics.SAMPLED_VALUES, self._on_batch,
                                      topics.SAMPLED_VALUES_QOS, raw=True)
             progress.publish(StreamProgress(consumer=name, next_sample=0))
+            self._log = FastLogger(self.get_logger())
 
         def _on_batch(self, data: bytes) -> None:
             first = sv_cdr.decode(data).first_sample
             if (first // BATCH) % 35 == 0:
                 self._trips.publish(Trip(relay_id=name, element="echo", sample=first, operate=True))
+                self._log.info(f"echo trip at sample {first}")
 
     return run_nodes(lambda: [Echo()], [])
 
