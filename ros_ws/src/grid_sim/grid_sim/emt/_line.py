@@ -36,7 +36,9 @@ __all__ = [
     "line_section",
     "rl_companion",
     "bergeron_history",
+    "bergeron_history_at",
     "bergeron_store",
+    "bergeron_store_at",
 ]
 
 # Orthonormal Clarke transformation, columns = modes (0, α, β): v_abc = Q v_mode, Q⁻¹ = Qᵀ,
@@ -156,19 +158,33 @@ def _lumped(r: np.ndarray, l: np.ndarray, c: np.ndarray, length_km: float) -> Lu
 
 
 @numba.njit(cache=True, inline="always")
+def bergeron_history_at(buf: np.ndarray, sec: int, s0: int, s1: int, end: int, mode: int, frac: float,
+                        h: float) -> float:
+    """bergeron_history of section `sec` of a stack of rings buf[sec, end, mode, slot], with the
+    slots of t - τ rounded down (s0) and one step earlier (s1) given."""
+    other = 1 - end
+    a_far = (1.0 - frac) * buf[sec, other, mode, s0] + frac * buf[sec, other, mode, s1]
+    a_near = (1.0 - frac) * buf[sec, end, mode, s0] + frac * buf[sec, end, mode, s1]
+    return -0.5 * (1.0 + h) * a_far - 0.5 * (1.0 - h) * a_near
+
+
+@numba.njit(cache=True, inline="always")
 def bergeron_history(buf: np.ndarray, step: int, nb: int, end: int, mode: int,
                      delay_steps: int, frac: float, h: float) -> float:
     """Modal history source I_k(t - τ) at `end` for the step counter `step` (buf[end, mode, slot])."""
-    s0 = (step - delay_steps) % nb
-    s1 = (step - delay_steps - 1) % nb
-    other = 1 - end
-    a_far = (1.0 - frac) * buf[other, mode, s0] + frac * buf[other, mode, s1]
-    a_near = (1.0 - frac) * buf[end, mode, s0] + frac * buf[end, mode, s1]
-    return -0.5 * (1.0 + h) * a_far - 0.5 * (1.0 - h) * a_near
+    return bergeron_history_at(buf.reshape((1,) + buf.shape), 0, (step - delay_steps) % nb,
+                               (step - delay_steps - 1) % nb, end, mode, frac, h)
+
+
+@numba.njit(cache=True, inline="always")
+def bergeron_store_at(buf: np.ndarray, sec: int, slot: int, end: int, mode: int,
+                      v_mode: float, i_mode: float, z_inv: float, h: float) -> None:
+    """bergeron_store into section `sec` of a stack of rings, with the ring slot of this step given."""
+    buf[sec, end, mode, slot] = v_mode * z_inv + h * i_mode
 
 
 @numba.njit(cache=True, inline="always")
 def bergeron_store(buf: np.ndarray, step: int, nb: int, end: int, mode: int,
                    v_mode: float, i_mode: float, z_inv: float, h: float) -> None:
     """Store a_k = v/Z + h·i of this step, the quantity both ends read τ later."""
-    buf[end, mode, step % nb] = v_mode * z_inv + h * i_mode
+    bergeron_store_at(buf.reshape((1,) + buf.shape), 0, step % nb, end, mode, v_mode, i_mode, z_inv, h)
