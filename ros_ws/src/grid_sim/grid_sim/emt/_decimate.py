@@ -9,6 +9,7 @@ the band-limited waveform at exactly t_s (no filter delay in what the relay sees
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -30,6 +31,12 @@ def steps_per_sample(sample_rate_hz: float, dt_max_s: float) -> int:
 
 def anti_alias_fir(sample_rate_hz: float, steps: int) -> np.ndarray:
     """Kaiser-window low-pass at the internal rate, odd length, unit DC gain."""
+    return _anti_alias_fir(float(sample_rate_hz), int(steps)).copy()
+
+
+# Designed once per rate: the design (kaiserord, firwin) costs more than a simulation's set-up.
+@functools.lru_cache(maxsize=16)
+def _anti_alias_fir(sample_rate_hz: float, steps: int) -> np.ndarray:
     f_internal = sample_rate_hz * steps
     if steps == 1:
         return np.ones(1)

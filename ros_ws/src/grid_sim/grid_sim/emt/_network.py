@@ -125,11 +125,13 @@ def build_network(system: TestSystem, m_f: float, fault_type: str, r_f_ohm: floa
     g_fault = fault_conductance(fault_type, r_f_ohm)
     g_pole = np.array([1.0 / R_CLOSED_OHM, 1.0 / R_OPEN_OHM])
 
-    ginv = np.zeros((16, 12, 12))
-    for topo in range(16):
-        fault_on = topo >= 8
-        g = np.zeros((12, 12))
-        g[0:3, 0:3] += rl_a[1 if fault_on else 0]
+    # The 16 nodal matrices: the branches without switches once per source branch (before and
+    # after the fault's source step), then the poles and the fault, every entry summed in the
+    # same order (source, grid, sections, poles, fault); inverted in one batched call.
+    fixed = np.zeros((2, 12, 12))
+    for fault_on in range(2):
+        g = fixed[fault_on]
+        g[0:3, 0:3] += rl_a[fault_on]
         g[9:12, 9:12] += rl_a[2]
         for s, sec in enumerate(sections):
             p, q = 3 + 3 * s, 6 + 3 * s
@@ -143,15 +145,16 @@ def build_network(system: TestSystem, m_f: float, fault_type: str, r_f_ohm: floa
                 g[q:q + 3, q:q + 3] += a + cap_g[s]
                 g[p:p + 3, q:q + 3] -= a
                 g[q:q + 3, p:p + 3] -= a
-        for ph in range(3):
-            gp = g_pole[(topo >> ph) & 1]
-            g[ph, ph] += gp
-            g[3 + ph, 3 + ph] += gp
-            g[ph, 3 + ph] -= gp
-            g[3 + ph, ph] -= gp
-        if fault_on:
-            g[6:9, 6:9] += g_fault
-        ginv[topo] = np.linalg.inv(g)
+    topo = np.arange(16)
+    g = fixed[topo >> 3]
+    for ph in range(3):
+        gp = g_pole[(topo >> ph) & 1]
+        g[:, ph, ph] += gp
+        g[:, 3 + ph, 3 + ph] += gp
+        g[:, ph, 3 + ph] -= gp
+        g[:, 3 + ph, ph] -= gp
+    g[8:, 6:9, 6:9] += g_fault
+    ginv = np.linalg.inv(g)
     return Network(ginv=ginv, rl_a=rl_a, rl_b=rl_b, cap_g=cap_g, sec_type=sec_type,
                    berg_zinv=zinv, berg_h=h, berg_delay=delay, berg_frac=frac, berg_nb=nb,
                    g_fault=g_fault, g_pole=g_pole, sections=sections)
