@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -19,13 +20,18 @@ M_F = (0.2, 0.45, 0.5, 0.6, 0.7, 0.75, 0.81, 0.9, 0.99)  # SPEC §1 fault matrix
 R_F = (0.0, 2.0, 5.0, 8.0, 10.0, 15.0)
 
 
-def _one_case(source: str) -> dict:
+def _one_case(source: str, passes: int) -> dict:
     sc = Scenario(source=source, fault_type="ABCG", m_f=0.7, r_f_ohm=5.0, prefault_s=0.2, duration_s=0.5)
     simulate(sc)  # JIT cache load / compile outside the timing
-    best = min(_timed(lambda: simulate(sc)) for _ in range(3))
+    # Each pass is a whole simulate() call (set-up, run-in, filter look-ahead, result arrays); the
+    # best pass is the machine's capability, the median what a loaded machine gives.
+    walls = sorted(_timed(lambda: simulate(sc)) for _ in range(passes))
+    best, median = walls[0], statistics.median(walls)
     # The run-in (run_in_s) and the filter look-ahead are simulated too but not counted.
-    return dict(benchmark="sim.one_case", source=source, simulated_s=sc.duration_s, wall_s=round(best, 4),
-                realtime_factor=round(sc.duration_s / best, 1), goal_realtime_factor=20.0)
+    return dict(benchmark="sim.one_case", source=source, simulated_s=sc.duration_s, passes=passes,
+                wall_s=round(best, 4), realtime_factor=round(sc.duration_s / best, 1),
+                median_wall_s=round(median, 4), median_realtime_factor=round(sc.duration_s / median, 1),
+                goal_realtime_factor=20.0)
 
 
 def _timed(fn) -> float:
@@ -44,7 +50,7 @@ def _matrix(workers: int) -> dict:
 
 def main() -> None:
     for source in ("SG", "GFM1", "GFM2"):
-        print(json.dumps(_one_case(source)), flush=True)
+        print(json.dumps(_one_case(source, passes=7)), flush=True)
     print(json.dumps(_matrix(os.cpu_count() or 1)), flush=True)
 
 
