@@ -56,7 +56,7 @@ def _event(events: np.ndarray, ist: np.ndarray, kind: int, pole: int, n: int) ->
 def advance(n_out: int, out: np.ndarray, net: tuple, st: tuple, ci: np.ndarray, cf: np.ndarray,
             gp: np.ndarray, fir_h: np.ndarray, pole_arm: np.ndarray) -> None:
     """Run internal steps until n_out more output samples are written to out[:n_out]."""
-    (ginv, rl_a, rl_b, cap_g, sec_type, bz, bh, bd, bfr, bnb, g_fault, q, g_pole) = net
+    (ginv_t, rl_a, rl_b, cap_g, sec_type, bz, bh, bd, bfr, bnb, g_fault, q, g_pole) = net
     (ist, rl_u, rl_i, cap_v, cap_i, buf, i_br_prev, fir_buf, events, gz, gr) = st
     n_start, n_inc, k_dec, delay = ci[C_NSTART], ci[C_NINC], ci[C_K], ci[C_DELAY]
     has_fault, src_step, src_kind, ntaps = ci[C_HAS_FAULT], ci[C_SRC_STEP], ci[C_SRC_KIND], ci[C_NTAPS]
@@ -91,8 +91,9 @@ def advance(n_out: int, out: np.ndarray, net: tuple, st: tuple, ci: np.ndarray, 
     slot = c % ntaps
     ctrl_phase = c % n_ctrl
     dec_phase = (c + n_start - delay) % k_dec
-    s0 = np.empty((2, 3), dtype=np.int64)  # ring slots of t - τ rounded down, per section and mode
-    s1 = np.empty((2, 3), dtype=np.int64)
+    # Indices known to be >= 0 are unsigned: no negative-index wrap-around code per access.
+    s0 = np.empty((2, 3), dtype=np.uint64)  # ring slots of t - τ rounded down, per section and mode
+    s1 = np.empty((2, 3), dtype=np.uint64)
     # The FIR window starts at slot + 1 >= 0; unsigned indices tell LLVM so (no negative-index
     # wrap-around), which lets it load the window contiguously instead of gathering it.
     n_taps_u = np.uint64(ntaps)
@@ -150,11 +151,12 @@ def advance(n_out: int, out: np.ndarray, net: tuple, st: tuple, ci: np.ndarray, 
                         k1 += nb
                     s0[s, m] = k0
                     s1[s, m] = k1
+                for m in range(3):
+                    ka, kb = s0[s, m], s1[s, m]
+                    ih[s, 0, m] = bergeron_history_at(buf, s, ka, kb, 0, m, bfr[s, m], bh[s, m])
+                    ih[s, 1, m] = bergeron_history_at(buf, s, ka, kb, 1, m, bfr[s, m], bh[s, m])
                 for end in range(2):
                     node = np_ if end == 0 else nq
-                    for m in range(3):
-                        ih[s, end, m] = bergeron_history_at(buf, s, s0[s, m], s1[s, m], end, m, bfr[s, m],
-                                                            bh[s, m])
                     for p in range(3):
                         jv[node + p] -= q[p, 0] * ih[s, end, 0] + q[p, 1] * ih[s, end, 1] + q[p, 2] * ih[s, end, 2]
             else:
@@ -171,12 +173,14 @@ def advance(n_out: int, out: np.ndarray, net: tuple, st: tuple, ci: np.ndarray, 
                         hcap[s, end, p] = -tmp[p] - cap_i[s, end, p]
                         jv[node + p] -= hcap[s, end, p]
 
-        # Nodal solution with the topology's precomputed inverse.
+        # Nodal solution with the topology's precomputed inverse, column by column (ginv_t holds
+        # the transposes): the same sums in the same order as row by row, in vector registers.
         for r in range(12):
-            acc = 0.0
-            for col in range(12):
-                acc += ginv[topo, r, col] * jv[col]
-            v[r] = acc
+            v[r] = ginv_t[topo, 0, r] * jv[0]
+        for col in range(1, 12):
+            x = jv[col]
+            for r in range(12):
+                v[r] += ginv_t[topo, col, r] * x
 
         # Branch currents and next histories.
         for p in range(3):
@@ -197,7 +201,7 @@ def advance(n_out: int, out: np.ndarray, net: tuple, st: tuple, ci: np.ndarray, 
                     for m in range(3):
                         vm = q[0, m] * v[node] + q[1, m] * v[node + 1] + q[2, m] * v[node + 2]
                         im = vm * bz[s, m] + ih[s, end, m]
-                        bergeron_store_at(buf, s, ring[s], end, m, vm, im, bz[s, m], bh[s, m])
+                        bergeron_store_at(buf, s, np.uint64(ring[s]), end, m, vm, im, bz[s, m], bh[s, m])
                 ring[s] += 1
                 if ring[s] == bnb[s]:
                     ring[s] = 0
@@ -256,11 +260,13 @@ def advance(n_out: int, out: np.ndarray, net: tuple, st: tuple, ci: np.ndarray, 
         # Anti-alias FIR and decimation; the run is `delay` steps ahead of the output.
         # The ring is stored twice over (slot and slot + ntaps), so the latest ntaps values are
         # always one contiguous window and the filter needs no index wrapping.
+        f0 = np.uint64(slot)
+        f1 = np.uint64(slot + ntaps)
         for p in range(3):
-            fir_buf[p, slot] = fir_buf[p, slot + ntaps] = v[p]
-            fir_buf[3 + p, slot] = fir_buf[3 + p, slot + ntaps] = i_br[p]
-            fir_buf[6 + p, slot] = fir_buf[6 + p, slot + ntaps] = i_src[p]
-            fir_buf[9 + p, slot] = fir_buf[9 + p, slot + ntaps] = i_flt[p]
+            fir_buf[p, f0] = fir_buf[p, f1] = v[p]
+            fir_buf[3 + p, f0] = fir_buf[3 + p, f1] = i_br[p]
+            fir_buf[6 + p, f0] = fir_buf[6 + p, f1] = i_src[p]
+            fir_buf[9 + p, f0] = fir_buf[9 + p, f1] = i_flt[p]
         if n - delay >= 0 and dec_phase == 0:
             start = np.uint64(slot + 1)
             for ch in range(N_CHANNELS):

@@ -92,7 +92,9 @@ class Network:
     sections: tuple[BergeronSection | LumpedSection, BergeronSection | LumpedSection]
 
     def kernel_tuple(self) -> tuple:
-        return (self.ginv, self.rl_a, self.rl_b, self.cap_g, self.sec_type, self.berg_zinv,
+        # The kernel takes the inverses transposed (it forms the solution column by column).
+        return (np.ascontiguousarray(self.ginv.transpose(0, 2, 1)), self.rl_a, self.rl_b, self.cap_g,
+                self.sec_type, self.berg_zinv,
                 self.berg_h, self.berg_delay, self.berg_frac, self.berg_nb, self.g_fault,
                 np.ascontiguousarray(Q_CLARKE), self.g_pole)
 
