@@ -1,4 +1,4 @@
-"""scripts/simulate (grid_sim.simulate.main): the npz it writes and its errors."""
+"""scripts/simulate (grid_sim.simulate.main): the npz it writes and its errors; the streaming simulator's chunking."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from grid_sim.emt import Scenario, Simulator, SourceStep, simulate
 from grid_sim.simulate import main
 
 
@@ -28,3 +29,23 @@ def test_bad_input_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert "m_f" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["--source", "VSM", "--out", str(tmp_path / "x.npz")])
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(source="SG", fault_type="AG", m_f=0.001, source_step=SourceStep(), trip_s=0.022),  # pi section 1
+    dict(source="GFM1", fault_type="BC", m_f=0.999, trip_s=0.022),  # pi section 2
+    dict(source="GFM2", fault_type="ABCG", m_f=0.3, sample_rate_hz=4800.0, trip_s=0.022),
+])
+def test_any_chunking_gives_the_whole_run(kwargs: dict) -> None:
+    # The kernel keeps its ring, filter, control and decimation counters incrementally within a
+    # call and derives them from the step counter at the start of each: chunks of one sample,
+    # and chunk ends in the middle of every period, must give the whole run's bits.
+    sc = Scenario(prefault_s=0.001, duration_s=0.04, breaker_time_s=0.005, **kwargs)
+    whole = simulate(sc)
+    sim = Simulator(sc)
+    sizes = [1, 1, 2, 5, 13, 1, 7]
+    parts = [sim.advance(n) for n in sizes]
+    parts.append(sim.advance(sc.n_samples - sum(sizes)))
+    for name in ("t_s", "v", "i", "i_source", "i_fault"):
+        assert np.array_equal(np.concatenate([getattr(b, name) for b in parts]), getattr(whole, name)), name
+    assert sim.events == whole.events and any(e.kind == "pole_open" for e in whole.events)
