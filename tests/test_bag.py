@@ -93,6 +93,9 @@ def test_round_trip_gives_every_message_in_log_time_order(run_bag: tuple[Path, l
     assert trip.relay_id == "td21_k1" and trip.sample == 104 * BATCH + 2
     (fault,) = [decode_message(r) for r in report.records if r.topic == EVENTS]
     assert fault.fault_type == "AG" and fault.inception_sample == 100 * BATCH
+    # Reading only some topics gives exactly their records.
+    assert load_bag(bag_dir, topics=[SV, EVENTS]).records == [r for r in report.records if r.topic in (SV, EVENTS)]
+    assert list(read_bag(bag_dir, topics=[TRIPS])) == [r for r in report.records if r.topic == TRIPS]
 
 
 def test_layout_and_metadata_yaml_follow_rosbag2(run_bag: tuple[Path, list[BagRecord]]) -> None:

@@ -11,7 +11,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from grid_sim import sv_cdr
 from iq_msgs.msg import SampledValues
 
-text = st.text(alphabet=st.characters(blacklist_characters="\x00"), max_size=12)
+# ROS strings are UTF-8 C strings: no NUL, no lone surrogates (rclpy cannot send those either).
+text = st.text(alphabet=st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=12)
 u32 = st.integers(0, 2**32 - 1)
 doubles = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
@@ -96,3 +97,45 @@ def test_big_endian_is_refused() -> None:
     raw[1] = 0
     with pytest.raises(sv_cdr.CdrError, match="little-endian"):
         sv_cdr.decode(bytes(raw))
+
+
+@given(n=st.integers(1, 12), count=st.integers(1, 30), sv_id=text)
+def test_join_samples_equals_decoding_each_message(n: int, count: int, sv_id: str) -> None:
+    rng = np.random.default_rng(n * 100 + count)
+    datas = [sv_cdr.encode(stamp_sec=1, stamp_nanosec=k, frame_id="bus1", sv_id=sv_id, conf_rev=1, first_sample=k * n,
+                           sample_rate_hz=5e3, v=rng.normal(size=(n, 3)), i=rng.normal(size=(n, 3)))
+             for k in range(count)]
+    expected = np.concatenate([sv_cdr.decode(d).samples for d in datas])
+    assert np.array_equal(sv_cdr.join_samples(datas, [sv_cdr.decode(d, samples=False) for d in datas]), expected)
+    # Messages of another layout (a longer sv_id in one of them) are joined one by one, still exactly.
+    odd = sv_cdr.encode(stamp_sec=1, stamp_nanosec=0, frame_id="bus1", sv_id=sv_id + "xyz", conf_rev=1,
+                        first_sample=count * n, sample_rate_hz=5e3, v=np.ones((n, 3)), i=np.zeros((n, 3)))
+    mixed = datas + [odd]
+    joined = sv_cdr.join_samples(mixed, [sv_cdr.decode(d, samples=False) for d in mixed])
+    assert np.array_equal(joined, np.concatenate([expected, sv_cdr.decode(odd).samples]))
+
+
+def test_decode_many_gives_the_frames_of_decoding_one_by_one() -> None:
+    def batch(k: int, quality: int = 0, sv_id: str = "MU01", n: int = 5) -> bytes:
+        return sv_cdr.encode(stamp_sec=1_765_000_000 + k // 1000, stamp_nanosec=(k % 1000) * 1_000_000,
+                             frame_id="bus1", sv_id=sv_id, conf_rev=1, first_sample=k * n, sample_rate_hz=5e3,
+                             quality=quality, v=np.full((n, 3), float(k)), i=np.full((n, 3), -float(k)))
+
+    datas = [batch(k) for k in range(40)]
+    datas[17] = batch(17, quality=2048)  # same length, another quality: not taken from the table
+    datas[25] = datas[25][:-3]  # damaged: None, in its place
+    datas[30] = batch(30, sv_id="MU02")  # same length, another stream
+    datas[33] = batch(33, n=4)  # another length: a run of its own
+    many = sv_cdr.decode_many(datas)
+    for data, frame in zip(datas, many):
+        try:
+            one = sv_cdr.decode(data, samples=False)
+        except sv_cdr.CdrError:
+            one = None
+        assert (frame is None) == (one is None) and (one is None or _same(frame, one))
+
+
+def _same(a: sv_cdr.SvFrame, b: sv_cdr.SvFrame) -> bool:
+    fields = ("stamp_sec", "stamp_nanosec", "frame_id", "sv_id", "conf_rev", "first_sample", "sample_rate_hz",
+              "smp_synch", "quality", "lengths", "rows_offset", "counter_offset")
+    return all(getattr(a, f) == getattr(b, f) for f in fields) and a.samples.shape == b.samples.shape

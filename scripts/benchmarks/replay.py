@@ -53,6 +53,8 @@ def main() -> int:
             print(json.dumps({"bench": "replay.max", "batch_samples": n, "stream_s": node.get("stream_s"),
                               "wall_s": node.get("wall_s"), "x_realtime": node.get("x_realtime"), "goal_x": 50,
                               "load_s": node.get("load_s"),
+                              "x_realtime_with_load": (round(node["stream_s"] / (node["wall_s"] + node["load_s"]), 1)
+                                                       if "x_realtime" in node else None),
                               "decisions_equal_live": trips(out / "bag") == reference, "exit_code": run.returncode}),
                   flush=True)
     finally:

@@ -9,7 +9,9 @@ average is printed with each figure: other work on the two cores slows it.
 
 replay.offline_x_realtime: a recorded bag (--bag, or one case recorded now
 through the live graph) read back, decoded and fed to the three relays with
-RelayChannel in this process, as simulated seconds per wall second (goal ≥ 50×).
+RelayChannel in this process in REBATCH_SAMPLES-sample batches (what
+`scripts/replay --batch-samples` does; the relays are chunk invariant), as
+simulated seconds per wall second (goal ≥ 50×); also as recorded, one feed per 1 ms batch.
 It is the relays' and the reader's share only: the live replay figure, through
 DDS, comes from the replay node (scripts/replay) and its benchmark.
 """
@@ -35,7 +37,9 @@ from iq_relay.sweep import SweepSpec, cases, run_sweep  # noqa: E402
 GOAL_SWEEP_S = 30.0
 GOAL_REPLAY_X = 50.0
 REBATCH_SAMPLES = 500  # 100 ms: what an offline replay may feed at once
-REPLAY_CASE = ("--source", "GFM2", "--fault", "ABCG", "--mf", "0.7", "--rf", "5")
+# 5 s recorded (fault in the last 0.3 s): long enough that the bag's fixed reading cost is not the figure.
+REPLAY_CASE = ("--source", "GFM2", "--fault", "ABCG", "--mf", "0.7", "--rf", "5", "--prefault", "4.7",
+               "--duration", "5")
 
 
 def _load() -> float:
@@ -80,48 +84,50 @@ def _feed_all(batches: list, fs_hz: float) -> float:
     return time.perf_counter() - start
 
 
-def _rebatch(batches: list, size: int) -> list:
-    """The same stream in batches of `size` samples (the relays are chunk invariant)."""
-    import numpy as np
-
-    from iq_relay.stream import SampleBatch
-
-    v, i = np.concatenate([b.v for b in batches]), np.concatenate([b.i for b in batches])
-    b0 = batches[0]
-    return [SampleBatch(b0.sv_id, b0.conf_rev, b0.first_sample + k, b0.sample_rate_hz, b0.stamp_ns, b0.quality,
-                        v[k:k + size], i[k:k + size]) for k in range(0, v.shape[0], size)]
-
-
 def bench_replay(bag: Path, passes: int = 5) -> None:
     from grid_sim import topics
-    from iq_relay.bag import decode_message, load_bag
-    from iq_relay.stream import batch_from_msg
+    from iq_relay.bag import load_bag
+    from iq_relay.stream import batch_from_cdr
+
+    from iq_relay.nodes.replay import bag_items
 
     def read() -> list:
         records = [r for r in load_bag(bag).records if r.topic == topics.SAMPLED_VALUES]
-        return [batch_from_msg(decode_message(r)) for r in records]
+        return [batch_from_cdr(r.data) for r in records]
+
+    def read_joined() -> list:
+        """What the replay node reads: the bag, its batches joined to REBATCH_SAMPLES on their bytes."""
+        return [batch_from_cdr(item.data) for item in bag_items(bag, [], REBATCH_SAMPLES)
+                if item.topic == topics.SAMPLED_VALUES]
 
     batches = read()  # warm: imports, type support, compiled kernels
     fs = batches[0].sample_rate_hz
     _feed_all(batches, fs)
     load = _load()
-    read_s, relays_s, rebatched_s = [], [], []
+    read_s, joined_read_s, relays_s, rebatched_s = [], [], [], []
     for _ in range(passes):  # the best pass: the least disturbed by other load
         start = time.perf_counter()
         read()
         read_s.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        joined = read_joined()
+        joined_read_s.append(time.perf_counter() - start)
         relays_s.append(_feed_all(batches, fs))
-        rebatched_s.append(_feed_all(_rebatch(batches, REBATCH_SAMPLES), fs))
+        rebatched_s.append(_feed_all(joined, fs))
     simulated_s = sum(b.n for b in batches) / fs
-    x = simulated_s / (min(read_s) + min(relays_s))
+    x = simulated_s / (min(joined_read_s) + min(rebatched_s))
     print(json.dumps({"bench": "replay.offline_x_realtime", "bag": str(bag), "batches": len(batches),
-                      "samples_per_batch": batches[0].n, "simulated_s": simulated_s,
-                      "read_decode_s": round(min(read_s), 4), "relays_s": round(min(relays_s), 4),
+                      "samples_per_batch": batches[0].n, "rebatched_samples": REBATCH_SAMPLES,
+                      "simulated_s": simulated_s, "read_join_s": round(min(joined_read_s), 4),
+                      "relays_rebatched_s": round(min(rebatched_s), 4),
+                      "read_decode_as_recorded_s": round(min(read_s), 4),
                       "x_realtime": round(x, 1), "goal_x": GOAL_REPLAY_X, "met": x >= GOAL_REPLAY_X,
-                      f"relays_only_x_realtime_batch{REBATCH_SAMPLES}": round(simulated_s / min(rebatched_s), 1),
+                      "as_recorded_x_realtime": round(simulated_s / (min(read_s) + min(relays_s)), 1),
                       "load_avg_1min": load,
-                      "note": "offline share only (as recorded: 3 relays, one feed per batch each); "
-                              "the live replay figure comes from the replay node"}), flush=True)
+                      "note": "offline: read, decode and the 3 relays in this process, fed in "
+                              f"{REBATCH_SAMPLES}-sample batches (as_recorded: one feed per 1 ms batch); "
+                              "the live figure through DDS comes from the replay node (scripts/bench replay)"}),
+          flush=True)
 
 
 def main() -> int:

@@ -23,11 +23,12 @@ where: a damaged message is refused, never guessed at.
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CdrError", "SvFrame", "decode", "encode", "PHASES"]
+__all__ = ["CdrError", "SvFrame", "decode", "decode_many", "encode", "join_samples", "PHASES"]
 
 PHASES = ("va", "vb", "vc", "ia", "ib", "ic")
 _ENCAPSULATION_LE = b"\x00\x01\x00\x00"  # CDR_LE, options 0
@@ -50,8 +51,10 @@ class SvFrame:
     sample_rate_hz: float
     smp_synch: int
     quality: int
-    samples: np.ndarray
+    samples: np.ndarray  # (0, 6) when the lengths differ, or when decoded with samples=False
     lengths: tuple[int, ...]  # of the six arrays as sent (they may differ in a malformed message)
+    rows_offset: int = -1  # usual layout (see _samples): where the first array's count row starts; else -1
+    counter_offset: int = -1  # where first_sample is
 
 
 _U32 = struct.Struct("<I")
@@ -88,8 +91,10 @@ def _align(pos: int, size: int) -> int:
     return pos + (-(pos - 4) % size)
 
 
-def decode(data: bytes | bytearray | memoryview) -> SvFrame:
-    """Parse one serialised SampledValues (the bytes a raw subscription or a bag hands over)."""
+def decode(data: bytes | bytearray | memoryview, samples: bool = True) -> SvFrame:
+    """Parse one serialised SampledValues (the bytes a raw subscription or a bag hands over).
+
+    samples=False checks the whole message but leaves the arrays in the bytes (see join_samples)."""
     buf = memoryview(data).cast("B") if not isinstance(data, bytes) else memoryview(data)
     if len(buf) < 4:
         raise CdrError(f"{len(buf)} bytes: shorter than the CDR encapsulation header")
@@ -104,19 +109,69 @@ def decode(data: bytes | bytearray | memoryview) -> SvFrame:
     conf_rev = _REVISION.unpack_from(buf, pos)[0]
     pos = _align(pos + 4, 8)
     _need(buf, pos + 17, "first_sample, sample_rate_hz, smp_synch")
+    counter_offset = pos
     first_sample, rate = _COUNTER_RATE.unpack_from(buf, pos)
     smp_synch = _SYNCH.unpack_from(buf, pos + 16)[0]
     pos = _align(pos + 17, 4)
     _need(buf, pos + 4, "quality")
     quality = _U32.unpack_from(buf, pos)[0]
-    samples, lengths = _samples(buf, pos + 4)
+    values, lengths, rows_offset = _samples(buf, pos + 4, samples)
     # Bytes after the last field are ignored, as rclpy does: its buffer for a message with empty
     # sequences is longer than what it writes.
-    return SvFrame(sec, nanosec, frame_id, sv_id, conf_rev, first_sample, rate, smp_synch, quality, samples, lengths)
+    return SvFrame(sec, nanosec, frame_id, sv_id, conf_rev, first_sample, rate, smp_synch, quality, values, lengths,
+                   rows_offset, counter_offset)
 
 
-def _samples(buf: memoryview, pos: int) -> tuple[np.ndarray, tuple[int, ...]]:
-    """The six sequences from pos as one (n, 6) array ((0, 6) when their lengths differ), and their lengths."""
+def decode_many(datas: Sequence[bytes]) -> list[SvFrame | None]:
+    """decode(d, samples=False) of each message (None where it does not parse), read at once for runs
+    of messages that are byte for byte the first of the run except in stamp, counter and samples (a
+    stream's batches): the same frames as one by one, at a fraction of the cost."""
+    out: list[SvFrame | None] = []
+    start = 0
+    while start < len(datas):
+        end = start + 1
+        while end < len(datas) and len(datas[end]) == len(datas[start]):
+            end += 1
+        out += _decode_run(datas[start:end])
+        start = end
+    return out
+
+
+def _decode_one(data: bytes) -> SvFrame | None:
+    try:
+        return decode(data, samples=False)
+    except CdrError:
+        return None
+
+
+def _decode_run(datas: Sequence[bytes]) -> list[SvFrame | None]:
+    """Messages of one length: the first decoded, the others read from a table of their bytes when all
+    bytes but stamp, counter and sample values equal the first's (else one by one)."""
+    first = _decode_one(datas[0])
+    if first is None or len(datas) < 3 or first.rows_offset < 0:
+        return [first] + [_decode_one(d) for d in datas[1:]]
+    table = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), len(datas[0]))
+    fixed = np.ones(table.shape[1], dtype=bool)
+    fixed[4:12] = False  # stamp
+    fixed[first.counter_offset:first.counter_offset + 8] = False
+    n, rows = first.lengths[0], first.rows_offset
+    for k in range(6):  # sample values (the counts before them stay fixed)
+        fixed[rows + k * 8 * (n + 1) + 8:rows + (k + 1) * 8 * (n + 1)] = False
+    if not (table[:, fixed] == table[0, fixed]).all():
+        return [first] + [_decode_one(d) for d in datas[1:]]
+    stamps = np.ascontiguousarray(table[:, 4:12]).view("<u4")
+    counters = np.ascontiguousarray(table[:, first.counter_offset:first.counter_offset + 8]).view("<u8")[:, 0]
+    sec = stamps[:, 0].astype(np.int64)
+    sec[sec >= 2**31] -= 2**32  # int32
+    f = first
+    return [SvFrame(s_, ns, f.frame_id, f.sv_id, f.conf_rev, c, f.sample_rate_hz, f.smp_synch, f.quality, f.samples,
+                    f.lengths, f.rows_offset, f.counter_offset)
+            for s_, ns, c in zip(sec.tolist(), stamps[:, 1].tolist(), counters.tolist())]
+
+
+def _samples(buf: memoryview, pos: int, extract: bool = True) -> tuple[np.ndarray, tuple[int, ...], int]:
+    """The six sequences from pos as one (n, 6) array ((0, 6) when their lengths differ or not extract),
+    their lengths and, for the usual layout, where its rows start (else -1)."""
     starts, lengths = [], []
     for name in PHASES:
         pos = _align(pos, 4)
@@ -132,16 +187,31 @@ def _samples(buf: memoryview, pos: int) -> tuple[np.ndarray, tuple[int, ...]]:
         pos += 8 * n
     n = lengths[0]
     if n == 0 or lengths.count(n) != 6:
-        return np.empty((0, 6)), tuple(lengths)
-    if starts[5] - starts[0] == 5 * (8 * n + 8):
-        # The usual layout, six times a count, 4 pad bytes and n doubles: one view of all six,
-        # each row led by the 8 bytes of its count and pad.
-        rows = np.frombuffer(buf, dtype="<f8", count=6 * (n + 1), offset=starts[0] - 8).reshape(6, n + 1)
-        return np.ascontiguousarray(rows[:, 1:].T), tuple(lengths)
+        return np.empty((0, 6)), tuple(lengths), -1
+    # The usual layout, six times a count, 4 pad bytes and n doubles: rows of n + 1 doubles.
+    rows_offset = starts[0] - 8 if starts[5] - starts[0] == 5 * (8 * n + 8) else -1
+    if not extract:
+        return np.empty((0, 6)), tuple(lengths), rows_offset
+    if rows_offset >= 0:  # one view of all six, each row led by the 8 bytes of its count and pad
+        rows = np.frombuffer(buf, dtype="<f8", count=6 * (n + 1), offset=rows_offset).reshape(6, n + 1)
+        return np.ascontiguousarray(rows[:, 1:].T), tuple(lengths), rows_offset
     samples = np.empty((n, 6))
     for k, start in enumerate(starts):
         samples[:, k] = np.frombuffer(buf, dtype="<f8", count=n, offset=start)
-    return samples, tuple(lengths)
+    return samples, tuple(lengths), rows_offset
+
+
+def join_samples(datas: Sequence[bytes], frames: Sequence[SvFrame]) -> np.ndarray:
+    """The samples of consecutive messages (their bytes and their frames, decoded with samples=False or
+    not) as one (Σn, 6) array; in one numpy operation when they share length and layout, as a
+    stream's batches do."""
+    n, size, offset = frames[0].lengths[0], len(datas[0]), frames[0].rows_offset
+    if offset >= 0 and all(len(d) == size and f.lengths[0] == n and f.rows_offset == offset
+                           for d, f in zip(datas, frames)):
+        table = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), size)
+        rows = np.ascontiguousarray(table[:, offset:offset + 48 * (n + 1)]).view("<f8").reshape(len(datas), 6, n + 1)
+        return rows[:, :, 1:].transpose(0, 2, 1).reshape(len(datas) * n, 6)
+    return np.concatenate([f.samples if f.samples.shape[0] else decode(d).samples for d, f in zip(datas, frames)])
 
 
 def _string_bytes(value: str, pos: int) -> bytes:

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
@@ -54,29 +53,30 @@ def bag_items(path: Path, damage: list[str], batch_samples: int = 0) -> Iterator
     cores decide the same however the stream is cut), which makes a fast replay cheaper per
     sample; 0 publishes the recorded messages byte for byte.
     """
-    pending: list[sv_cdr.SvFrame] = []
+    pending: list[tuple[sv_cdr.SvFrame, bytes]] = []
     pending_samples = 0
-    for record in read_bag(path, on_damage=lambda exc: damage.append(str(exc))):
+    records = list(read_bag(path, on_damage=lambda exc: damage.append(str(exc)),
+                            topics=(topics.SAMPLED_VALUES, topics.FAULT_EVENTS)))
+    # Every batch's fields at once (the arrays stay in the bytes until joined); None: does not parse.
+    frames = iter(sv_cdr.decode_many([r.data for r in records if r.topic == topics.SAMPLED_VALUES]))
+    for record in records:
         if record.topic == topics.SAMPLED_VALUES:
-            try:
-                frame = sv_cdr.decode(record.data)
-            except sv_cdr.CdrError:
-                frame = None
-            if batch_samples <= 0 or frame is None or frame.samples.shape[0] == 0:
+            frame = next(frames)
+            if batch_samples <= 0 or frame is None or frame.lengths[0] == 0 or len(set(frame.lengths)) != 1:
                 # As recorded: byte for byte, and what cannot be joined (unreadable, unequal arrays)
                 # goes out as it is, for the relays to refuse.
                 if pending:
                     yield _joined(pending)
                     pending, pending_samples = [], 0
                 yield (ReplayItem(record.topic, record.data) if frame is None else
-                       ReplayItem(record.topic, record.data, frame.first_sample, frame.samples.shape[0],
-                                  frame.sample_rate_hz))
+                       ReplayItem(record.topic, record.data, frame.first_sample,
+                                  frame.lengths[0] if len(set(frame.lengths)) == 1 else 0, frame.sample_rate_hz))
                 continue
-            if pending and not _continues(pending[-1], frame):
+            if pending and not _continues(pending[-1][0], frame):
                 yield _joined(pending)
                 pending, pending_samples = [], 0
-            pending.append(frame)
-            pending_samples += frame.samples.shape[0]
+            pending.append((frame, record.data))
+            pending_samples += frame.lengths[0]
             if pending_samples >= batch_samples:
                 yield _joined(pending)
                 pending, pending_samples = [], 0
@@ -91,14 +91,14 @@ def bag_items(path: Path, damage: list[str], batch_samples: int = 0) -> Iterator
 
 def _continues(last: sv_cdr.SvFrame, frame: sv_cdr.SvFrame) -> bool:
     """Only a seamless continuation may be joined: a gap, a change of stream or quality stays visible."""
-    return (frame.first_sample == last.first_sample + last.samples.shape[0] and frame.sv_id == last.sv_id
+    return (frame.first_sample == last.first_sample + last.lengths[0] and frame.sv_id == last.sv_id
             and frame.conf_rev == last.conf_rev and frame.sample_rate_hz == last.sample_rate_hz
             and frame.quality == last.quality and frame.smp_synch == last.smp_synch)
 
 
-def _joined(frames: list[sv_cdr.SvFrame]) -> ReplayItem:
-    f = frames[0]
-    samples = np.concatenate([x.samples for x in frames]) if len(frames) > 1 else f.samples
+def _joined(pending: list[tuple[sv_cdr.SvFrame, bytes]]) -> ReplayItem:
+    f = pending[0][0]
+    samples = sv_cdr.join_samples([d for _, d in pending], [x for x, _ in pending])
     data = sv_cdr.encode(stamp_sec=f.stamp_sec, stamp_nanosec=f.stamp_nanosec, frame_id=f.frame_id, sv_id=f.sv_id,
                          conf_rev=f.conf_rev, first_sample=f.first_sample, sample_rate_hz=f.sample_rate_hz,
                          smp_synch=f.smp_synch, quality=f.quality, v=samples[:, :3], i=samples[:, 3:])
