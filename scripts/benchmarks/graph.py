@@ -46,7 +46,8 @@ BATCH = 5
 FS = 5000.0
 WARMUP_SEGMENTS = 2  # streamed first and not counted: the processes' first batches (caches, first code paths)
 RELAYS = (("td21_time", "td21", "time"), ("td21_threshold", "td21", "threshold"), ("quad", "quad", ""),
-          ("echo", "echo", ""))  # echo: the transport floor (echo_node), only when asked for
+          # The transport floor (echo_node), only when asked for: as many as the relays they stand for.
+          ("echo1", "echo", ""), ("echo2", "echo", ""), ("echo3", "echo", ""))
 DEFAULT_RELAYS = ("td21_time", "td21_threshold", "quad")
 
 
@@ -184,7 +185,7 @@ def main() -> int:
                         help="relays and logger under SCHED_FIFO priority N (0: normal scheduling)")
     parser.add_argument("--echo-node", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--relays", nargs="+", default=list(DEFAULT_RELAYS), choices=[r[0] for r in RELAYS],
-                        help="relay processes in the latency part (echo: the transport floor, no relay processing)")
+                        help="relay processes in the latency part (echoN: the transport floor, no relay processing)")
     args = parser.parse_args()
     if args.echo_node:
         return echo_node(args.echo_node)
