@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 
 from _procs import finish, start
 from _ros import Spinner, snapshot
@@ -34,9 +35,9 @@ def make_msg(first: int, v: np.ndarray, i: np.ndarray, quality: int = 0) -> Samp
 def test_gap_nan_and_invalid_quality_block_report_rearm_and_never_trip(kind: str) -> None:
     rec = simulate(Scenario(source="SG", fault_type="none", duration_s=1.0))
     # Defects, each of which would look like a fault to an element that took the data as it came:
-    # a gap of 35 samples (a phase jump), a batch of NaN, and an invalid batch holding zeros
-    # (a collapsed voltage with no current).
-    gap_at, nan_at, invalid_at = 1000, 2000, 3500
+    # a gap of 35 samples (a phase jump), a batch of NaN, an invalid batch holding zeros
+    # (a collapsed voltage with no current), and a message cut short (bytes that do not parse).
+    gap_at, nan_at, invalid_at, cut_at = 1000, 2000, 3500, 4200
     GAP = 35  # samples, 7 batches
     relay = start("iq_relay.nodes.relay", kind, "--ros-args", "-r", f"__node:={kind}_under_test",
                   "-p", "stall_timeout_s:=0.0")
@@ -57,6 +58,9 @@ def test_gap_nan_and_invalid_quality_block_report_rearm_and_never_trip(kind: str
                     v[2, 1] = np.nan
                 if k == invalid_at:
                     v, i, quality = np.zeros_like(v), np.zeros_like(i), SampledValues.VALIDITY_INVALID
+                if k == cut_at:  # published as raw bytes, the last 20 missing
+                    pub.publish(bytes(serialize_message(make_msg(k, v, i)))[:-20])
+                    continue
                 pub.publish(make_msg(k, v, i, quality))
                 # Lockstep with the relay: at most 20 batches in flight.
                 s.wait_for(lambda: progress[-1].next_sample >= k - 20 * N, 10, "relay progress")
@@ -73,6 +77,7 @@ def test_gap_nan_and_invalid_quality_block_report_rearm_and_never_trip(kind: str
     assert any(f"gap: samples {gap_at}..{gap_at + GAP - 1} missing" in r for r in reasons), reasons
     assert any("NaN" in r for r in reasons), reasons
     assert any("quality invalid" in r for r in reasons), reasons
+    assert any("unreadable SampledValues" in r for r in reasons), reasons
     # Re-armed after each fault, and armed at the end.
     assert sum(st.message == "armed" for st in statuses) >= 3
     assert statuses[-1].message == "armed"
