@@ -18,3 +18,16 @@ def test_setup_twice_rebuilds_nothing() -> None:
         assert "building" not in run.stderr and "installing" not in run.stderr, run.stderr
         assert run.stderr.strip() == "setup: ready"
     assert (stamp.stat().st_mtime_ns, build_log.stat().st_mtime_ns) == before
+
+
+def test_numba_cache_directory_follows_the_compiled_sources() -> None:
+    import hashlib
+    import os
+
+    files = sorted((ROOT / "ros_ws/src/grid_sim/grid_sim/emt").glob("*.py")) + sorted(
+        (ROOT / "ros_ws/src/iq_relay/iq_relay/core").glob("*.py"))
+    digest = hashlib.sha1(b"".join(f.read_bytes() for f in files)).hexdigest()[:16]
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    out = subprocess.run(["bash", "-c", f"source {ROOT}/scripts/lib/env.sh && echo $NUMBA_CACHE_DIR"], env=env,
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert out == str(ROOT / ".cache" / "numba" / digest)  # an edit to any of them gives a fresh cache
