@@ -32,11 +32,13 @@ def pid_of(node: str, parent: int, timeout_s: float = 60.0) -> int:
 
 
 def test_killed_relay_is_restarted_rearms_and_trips_and_the_outage_is_logged(tmp_path: Path) -> None:
-    # Realtime pacing (a merging unit does not wait for a dead relay): 8 s of healthy line, then an internal fault.
+    # Realtime pacing (a merging unit does not wait for a dead relay): 14 s of healthy line, then an internal
+    # fault. A relay process starts in 2.5 s on an idle machine and took 6-10 s while this graph ran on the
+    # two cores: the fault comes long enough after the kill for the new process to be up and armed.
     domain = own_domain()
     env = domain.__enter__()
     graph = subprocess.Popen([sys.executable, "-m", "iq_relay.graph", "--pacing", "realtime", "--source", "SG",
-                              "--mf", "0.5", "--rf", "0", "--prefault", "8", "--duration", "9", "--open-loop",
+                              "--mf", "0.5", "--rf", "0", "--prefault", "14", "--duration", "15", "--open-loop",
                               "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              env=env)
     try:
@@ -63,7 +65,7 @@ def test_killed_relay_is_restarted_rearms_and_trips_and_the_outage_is_logged(tmp
     assert outages[0]["first_sample_after"] > outages[0]["last_sample_before"]
     # The recorder was not affected: every batch, no gap.
     firsts = [decode_message(r).first_sample for r in read_bag(tmp_path / "bag") if r.topic == "/bus1/sampled_values"]
-    assert firsts == list(range(0, 9 * 5000, 5))
+    assert firsts == list(range(0, 15 * 5000, 5))
 
 
 def test_no_node_outlives_a_killed_supervisor(tmp_path: Path) -> None:

@@ -114,7 +114,8 @@ class GridSimNode(Node):
         if p["closed_loop"]:
             self.create_subscription(Trip, topics.TRIPS, self._on_trip, topics.EVENTS_QOS)
         self._publish_event(FaultEvent.EVENT_CASE_START, 0)
-        self.create_timer(self._batch / self._fs if p["pacing"] == "realtime" else 0.001, self._tick)
+        self._tick_period_s = self._batch / self._fs if p["pacing"] == "realtime" else 0.001
+        self._timer = self.create_timer(self._tick_period_s, self._tick)
 
     # --- pacing --------------------------------------------------------------------------------
     def _tick(self) -> None:
@@ -124,6 +125,12 @@ class GridSimNode(Node):
             if not self.pacer.ready(self._sv_pub.get_subscription_count()):
                 return
             self.pacer.start()
+            if self.pacer.pacing == "realtime":
+                # Due times on this timer's ticks: started a little after a tick, every batch would be
+                # due just after its tick and leave one period late (seen: lateness p50 1.2 ms at 1 ms).
+                until_next = self._timer.time_until_next_call()
+                if until_next is not None:
+                    self.pacer.started_ns += until_next - round(self._tick_period_s * 1e9)
         while not self._all_sent() and self.pacer.may_send(self._sim.next_sample):
             self._send_batch()
         if self._all_sent() and self.pacer.consumers_have(self._total):

@@ -42,11 +42,24 @@ def _die_with_parent() -> None:
     libc.prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
 
 
-def _spawn(spec: ProcessSpec) -> subprocess.Popen[bytes]:
+RESPAWN_NICE = 10  # a restarted node yields to the running ones (see _spawn)
+
+
+def _spawn(spec: ProcessSpec, respawned: bool = False) -> subprocess.Popen[bytes]:
     # Own process group: a Ctrl-C in the terminal reaches only the supervisor, which
     # then stops the children in order instead of all of them racing at once.
+    # A restarted node starts niced: its start-up (about 2.5 s of CPU: imports, compiled kernels) took
+    # its share of the two cores from the running relays, one of which then lagged 0.3 s behind the
+    # stream (seen with the outage detection); niced, it runs on what they leave.
+    linux = sys.platform.startswith("linux")
+
+    def prepare() -> None:
+        _die_with_parent()
+        if respawned:
+            os.nice(RESPAWN_NICE)
+
     return subprocess.Popen(list(spec.argv), env={**os.environ, **spec.env}, start_new_session=True,
-                            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+                            preexec_fn=prepare if linux else None)
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -84,7 +97,7 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
                 if by_name[n].respawn and p.poll() is not None:
                     print(f"supervisor: {n} ended with exit code {p.returncode}; restarting it", file=sys.stderr,
                           flush=True)
-                    procs[n] = _spawn(by_name[n])
+                    procs[n] = _spawn(by_name[n], respawned=True)
                     restarts[n] = restarts.get(n, 0) + 1
             if report_cpu and polls % 20 == 0:  # about once a second: the last reading before each ends
                 for n, p in procs.items():

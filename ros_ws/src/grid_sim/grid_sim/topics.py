@@ -10,10 +10,11 @@ TRIPS = "/relays/trips"
 RELAY_STATE = "/relays/state"
 DIAGNOSTICS = "/diagnostics"
 
-# Sampled values: reliable, and a history deep enough for 1 s of 1 ms batches so a
-# subscriber that stalls briefly (GC, disk) catches up instead of losing batches.
+# Sampled values: reliable, and a history deep enough for 5 s of 1 ms batches (1.5 MB) so a
+# subscriber that stalls (GC, disk, a node restarting on the same two cores: a recorder lost
+# about 300 batches with 1 s of history while a relay restarted) catches up instead of losing batches.
 SAMPLED_VALUES_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000,
+    history=HistoryPolicy.KEEP_LAST, depth=5000,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 # Ground truth and trips: few messages, every one matters, and a late joiner
