@@ -33,7 +33,7 @@ from rclpy.node import Node
 from grid_sim import sv_cdr, topics
 from grid_sim.emt import Scenario, ScenarioError, Simulator
 from grid_sim.pacing import StreamPacer, lateness_stats
-from grid_sim.runtime import descriptor, run_nodes
+from grid_sim.runtime import declare_parameters, descriptor, run_nodes
 from grid_sim.system import ZONE1_REACH
 from grid_sim.timebase import epoch_now_ns, sample_stamp_ns, split_ns
 from iq_msgs.msg import FaultEvent, SampledValues, StreamProgress, Trip
@@ -73,9 +73,7 @@ _PARAMETERS: tuple[tuple[str, Any, ParameterDescriptor], ...] = (
 class GridSimNode(Node):
     def __init__(self, node_name: str = "grid_sim", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        for name, default, descriptor in _PARAMETERS:
-            self.declare_parameter(name, default, descriptor)
-        p = {name: self.get_parameter(name).value for name, _, _ in _PARAMETERS}
+        p = declare_parameters(self, _PARAMETERS)
         self.scenario = Scenario(source=p["source"], fault_type=p["fault_type"], m_f=p["m_f"],
                                  r_f_ohm=p["r_f_ohm"], inception_deg=p["inception_deg"],
                                  prefault_s=p["prefault_s"], duration_s=p["duration_s"],

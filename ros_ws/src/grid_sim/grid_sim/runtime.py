@@ -65,6 +65,13 @@ def descriptor(description: str, lo: float | None = None, hi: float | None = Non
     return d
 
 
+def declare_parameters(node: Node, table: Sequence[tuple[str, Any, ParameterDescriptor]]) -> dict[str, Any]:
+    """Declare (name, default, descriptor) parameters on node; their values by name."""
+    for name, default, desc in table:
+        node.declare_parameter(name, default, desc)
+    return {name: node.get_parameter(name).value for name, _, _ in table}
+
+
 def apply_rt_priority(value: str | None = None) -> int:
     """SCHED_FIFO at IQ_LAB_RT_PRIORITY (see the module docstring); returns the priority in effect (0: none)."""
     value = os.environ.get("IQ_LAB_RT_PRIORITY", "") if value is None else value

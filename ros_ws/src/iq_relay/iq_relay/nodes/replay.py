@@ -27,7 +27,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from grid_sim import sv_cdr, topics
 from grid_sim.pacing import StreamPacer, lateness_stats
-from grid_sim.runtime import descriptor, run_nodes
+from grid_sim.runtime import declare_parameters, descriptor, run_nodes
 from grid_sim.timebase import split_ns
 from iq_msgs.msg import FaultEvent, SampledValues, StreamProgress
 from iq_relay.bag import read_bag
@@ -145,9 +145,7 @@ _PARAMETERS: tuple[tuple[str, Any, Any], ...] = (
 class ReplayNode(Node):
     def __init__(self, node_name: str = "replay", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        for name, default, descriptor in _PARAMETERS:
-            self.declare_parameter(name, default, descriptor)
-        p = {name: self.get_parameter(name).value for name, _, _ in _PARAMETERS}
+        p = declare_parameters(self, _PARAMETERS)
         path = Path(p["path"])
         if not path.exists():
             raise FileNotFoundError(f"nothing to replay at {path}")
