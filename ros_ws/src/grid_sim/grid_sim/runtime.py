@@ -72,10 +72,9 @@ def declare_parameters(node: Node, table: Sequence[tuple[str, Any, ParameterDesc
     return {name: node.get_parameter(name).value for name, _, _ in table}
 
 
-def apply_rt_priority(value: str | None = None) -> int:
-    """SCHED_FIFO at IQ_LAB_RT_PRIORITY (see the module docstring); returns the priority in effect (0: none)."""
-    value = os.environ.get("IQ_LAB_RT_PRIORITY", "") if value is None else value
-    if not value or value == "0":
+def rt_priority(value: str | int) -> int:
+    """An IQ_LAB_RT_PRIORITY value as a priority, 0 for off; ValueError with the allowed range otherwise."""
+    if value in ("", "0", 0):
         return 0
     try:
         priority = int(value)
@@ -83,6 +82,14 @@ def apply_rt_priority(value: str | None = None) -> int:
         priority = -1
     if not 1 <= priority <= 99:
         raise ValueError(f"IQ_LAB_RT_PRIORITY must be an integer in 1..99 (0 or empty: off), got {value!r}")
+    return priority
+
+
+def apply_rt_priority(value: str | None = None) -> int:
+    """SCHED_FIFO at IQ_LAB_RT_PRIORITY (see the module docstring); returns the priority in effect (0: none)."""
+    priority = rt_priority(os.environ.get("IQ_LAB_RT_PRIORITY", "") if value is None else value)
+    if not priority:
+        return 0
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (PermissionError, OSError) as exc:

@@ -190,8 +190,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.rt_priority is not None:
-        if not 0 <= args.rt_priority <= 99:
-            parser.error(f"--rt-priority must be in 0..99 (0: off), got {args.rt_priority}")
+        from grid_sim.runtime import rt_priority  # (rclpy: only when asked for)
+
+        try:
+            rt_priority(args.rt_priority)
+        except ValueError as exc:
+            parser.error(f"--rt-priority: {exc}")
         os.environ["IQ_LAB_RT_PRIORITY"] = str(args.rt_priority)
     stamp = _dt.datetime.now().strftime("%Y%m%d_%H%M%S")
     out_dir = args.out or Path("out") / f"{stamp}_{args.source}_{args.fault}_m{args.mf:g}_r{args.rf:g}"
