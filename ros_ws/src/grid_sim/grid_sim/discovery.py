@@ -19,7 +19,7 @@ its announcement but never for its progress.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 __all__ = ["NOT_GATING", "parse_expected", "missing_publishers", "expected_specs", "ReadyGate"]
@@ -55,13 +55,15 @@ def missing_publishers(node: Any, expected: Mapping[str, frozenset[str]]) -> lis
 
 
 class ReadyGate:
-    """Latches open once `node` sees every expected publisher; says whom it waits for every 2 s."""
+    """Latches open once `node` sees every expected publisher, then calls `on_open` once; says whom it
+    waits for every 2 s."""
 
     LOG_EVERY_S = 2.0
 
-    def __init__(self, node: Any, expected_specs: Iterable[str]) -> None:
+    def __init__(self, node: Any, expected_specs: Iterable[str], on_open: Callable[[], None]) -> None:
         self._node = node
         self._expected = parse_expected(expected_specs)
+        self._on_open = on_open
         self._logged_at = float("-inf")
         self.open = False
 
@@ -71,6 +73,7 @@ class ReadyGate:
             waiting = missing_publishers(self._node, self._expected)
             if not waiting:
                 self.open = True
+                self._on_open()
             elif time.monotonic() - self._logged_at > self.LOG_EVERY_S:
                 self._logged_at = time.monotonic()
                 self._node.get_logger().info(f"waiting for {', '.join(waiting)}")

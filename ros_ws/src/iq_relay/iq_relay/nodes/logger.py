@@ -52,8 +52,7 @@ class ComparisonLogger(Node):
         self.declare_parameter("expect_publishers", [""], ParameterDescriptor(
             description="TOPIC:NODE entries: announce ready (StreamProgress, not gating the stream) only once "
                         "each is discovered, so no relay's trip or state is missed (grid_sim.discovery)"))
-        self._gate = ReadyGate(self, self.get_parameter("expect_publishers").value)
-        self._announced = False
+        self._gate = ReadyGate(self, self.get_parameter("expect_publishers").value, self._announce_ready)
         self._ready_pub = self.create_publisher(StreamProgress, topics.STREAM_PROGRESS, topics.EVENTS_QOS)
         self._outage_timeout_s = float(self.get_parameter("outage_timeout_s").value)
         self._last_state: dict[str, tuple[float, int]] = {}  # relay: (monotonic s, sample) of its last state
@@ -86,13 +85,10 @@ class ComparisonLogger(Node):
         self.create_subscription(RelayState, topics.RELAY_STATE, self._on_state, topics.STATE_QOS)
         self.create_timer(0.05, self._close_if_settled)
         self.create_timer(0.05, self._check_outages)
-        self.create_timer(0.02, self._announce_when_ready)
-        self._announce_when_ready()
+        self.create_timer(0.02, self._gate.check)
+        self._gate.check()
 
-    def _announce_when_ready(self) -> None:
-        if self._announced or not self._gate.check():
-            return
-        self._announced = True
+    def _announce_ready(self) -> None:
         self._ready_pub.publish(StreamProgress(consumer=self.get_name(), next_sample=NOT_GATING))
 
     def _on_event(self, msg: FaultEvent) -> None:

@@ -110,8 +110,7 @@ class McapRecorder(Node):
         self._gate = ReadyGate(self, self.declare_parameter("expect_publishers", [""], ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
             description="TOPIC:NODE entries: report ready only once each is discovered (grid_sim.discovery)"
-        )).value)
-        self._ready = False
+        )).value, self._report_ready)
         self._progress_pub = self.create_publisher(StreamProgress, lab_topics.STREAM_PROGRESS, lab_topics.EVENTS_QOS)
         self._sv_batches = 0
         self._next_sample, self._reported, self._sv_id = 0, -1, ""
@@ -131,7 +130,7 @@ class McapRecorder(Node):
         for topic, type_name, qos in _LAB_TOPICS:
             if not self._wanted or topic in self._wanted:
                 self._subscribe(topic, type_name, (), offered=qos)
-        self._check_ready()
+        self._gate.check()
         self._discover()
         self.get_logger().info(f"recording to {self._bag.mcap_path}")
 
@@ -185,7 +184,7 @@ class McapRecorder(Node):
         gaps = self._gaps.get(topic)
         if gaps is not None:
             try:
-                frame = sv_cdr.decode(data)
+                frame = sv_cdr.decode(data, samples=False)  # the counter is all the gap count needs
             except sv_cdr.CdrError as exc:  # recorded as it came; the relays refuse it
                 self.get_logger().warning(f"unreadable message on {topic} recorded as it is: {exc}")
                 return
@@ -193,21 +192,17 @@ class McapRecorder(Node):
             gaps.observe(frame.first_sample, n)
             self._sv_batches += 1
             self._next_sample, self._sv_id = frame.first_sample + n, frame.sv_id
-            if self._ready and self._progress_every and self._sv_batches % self._progress_every == 0:
+            if self._gate.open and self._progress_every and self._sv_batches % self._progress_every == 0:
                 self._publish_progress(self._next_sample, frame.sv_id)
 
-    def _check_ready(self) -> None:
-        """Ready (the first progress report) once every expected publisher is discovered."""
-        if self._ready or not self._gate.check():
-            return
-        self._ready = True
+    def _report_ready(self) -> None:
+        """Ready: the first progress report, once every expected publisher is discovered."""
         if self._progress_every:
             self._publish_progress(self._next_sample, self._sv_id)
 
     def _flush_progress(self) -> None:
         """Progress not yet reported goes out (a producer in max pacing waits for the stream's end)."""
-        self._check_ready()
-        if self._ready and self._progress_every and self._next_sample > self._reported:
+        if self._gate.check() and self._progress_every and self._next_sample > self._reported:
             self._publish_progress(self._next_sample, self._sv_id)
 
     def _publish_progress(self, next_sample: int, sv_id: str = "") -> None:
