@@ -56,6 +56,11 @@ class SvFrame:
     rows_offset: int = -1  # usual layout (see _samples): where the first array's count row starts; else -1
     counter_offset: int = -1  # where first_sample is
 
+    @property
+    def n_samples(self) -> int:
+        """Samples in the message: the arrays' common length, 0 when they differ."""
+        return self.lengths[0] if self.lengths.count(self.lengths[0]) == len(self.lengths) else 0
+
 
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")  # header.stamp.sec, .nanosec: at offset 0 of the body
@@ -150,7 +155,7 @@ def _decode_run(datas: Sequence[bytes]) -> list[SvFrame | None]:
     first = _decode_one(datas[0])
     if first is None or len(datas) < 3 or first.rows_offset < 0:
         return [first] + [_decode_one(d) for d in datas[1:]]
-    table = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), len(datas[0]))
+    table = _table(datas)
     fixed = np.ones(table.shape[1], dtype=bool)
     fixed[4:12] = False  # stamp
     fixed[first.counter_offset:first.counter_offset + 8] = False
@@ -159,14 +164,18 @@ def _decode_run(datas: Sequence[bytes]) -> list[SvFrame | None]:
         fixed[rows + k * 8 * (n + 1) + 8:rows + (k + 1) * 8 * (n + 1)] = False
     if not (table[:, fixed] == table[0, fixed]).all():
         return [first] + [_decode_one(d) for d in datas[1:]]
-    stamps = np.ascontiguousarray(table[:, 4:12]).view("<u4")
+    sec = np.ascontiguousarray(table[:, 4:8]).view("<i4")[:, 0]
+    nanosec = np.ascontiguousarray(table[:, 8:12]).view("<u4")[:, 0]
     counters = np.ascontiguousarray(table[:, first.counter_offset:first.counter_offset + 8]).view("<u8")[:, 0]
-    sec = stamps[:, 0].astype(np.int64)
-    sec[sec >= 2**31] -= 2**32  # int32
     f = first
     return [SvFrame(s_, ns, f.frame_id, f.sv_id, f.conf_rev, c, f.sample_rate_hz, f.smp_synch, f.quality, f.samples,
                     f.lengths, f.rows_offset, f.counter_offset)
-            for s_, ns, c in zip(sec.tolist(), stamps[:, 1].tolist(), counters.tolist())]
+            for s_, ns, c in zip(sec.tolist(), nanosec.tolist(), counters.tolist())]
+
+
+def _table(datas: Sequence[bytes]) -> np.ndarray:
+    """Messages of one length as the rows of a byte table."""
+    return np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), len(datas[0]))
 
 
 def _samples(buf: memoryview, pos: int, extract: bool = True) -> tuple[np.ndarray, tuple[int, ...], int]:
@@ -208,7 +217,7 @@ def join_samples(datas: Sequence[bytes], frames: Sequence[SvFrame]) -> np.ndarra
     n, size, offset = frames[0].lengths[0], len(datas[0]), frames[0].rows_offset
     if offset >= 0 and all(len(d) == size and f.lengths[0] == n and f.rows_offset == offset
                            for d, f in zip(datas, frames)):
-        table = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), size)
+        table = _table(datas)
         rows = np.ascontiguousarray(table[:, offset:offset + 48 * (n + 1)]).view("<f8").reshape(len(datas), 6, n + 1)
         return rows[:, :, 1:].transpose(0, 2, 1).reshape(len(datas) * n, 6)
     return np.concatenate([f.samples if f.samples.shape[0] else decode(d).samples for d, f in zip(datas, frames)])

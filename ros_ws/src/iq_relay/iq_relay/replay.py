@@ -60,7 +60,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         path=str(args.path.resolve()), pacing=args.pacing, rate=args.rate, lockstep_consumers=consumers(args),
         channel_map=args.channel_map, sample_rate_hz=args.sample_rate, batch_samples=args.batch_samples),
         ends_run=True)
-    return run_in_own_domain("replay", out_dir, lambda: [replay, *consumer_nodes(args, out_dir.resolve(), source="replay")],
+    return run_in_own_domain("replay", out_dir,
+                             lambda: [replay, *consumer_nodes(args, out_dir.resolve(), source="replay")],
                              args.single_process)
 
 

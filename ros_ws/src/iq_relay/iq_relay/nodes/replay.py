@@ -55,6 +55,13 @@ def bag_items(path: Path, damage: list[str], batch_samples: int = 0) -> Iterator
     """
     pending: list[tuple[sv_cdr.SvFrame, bytes]] = []
     pending_samples = 0
+
+    def flush() -> Iterator[ReplayItem]:
+        nonlocal pending, pending_samples
+        if pending:
+            yield _joined(pending)
+        pending, pending_samples = [], 0
+
     records = list(read_bag(path, on_damage=lambda exc: damage.append(str(exc)),
                             topics=(topics.SAMPLED_VALUES, topics.FAULT_EVENTS)))
     # Every batch's fields at once (the arrays stay in the bytes until joined); None: does not parse.
@@ -62,36 +69,28 @@ def bag_items(path: Path, damage: list[str], batch_samples: int = 0) -> Iterator
     for record in records:
         if record.topic == topics.SAMPLED_VALUES:
             frame = next(frames)
-            if batch_samples <= 0 or frame is None or frame.lengths[0] == 0 or len(set(frame.lengths)) != 1:
+            if batch_samples <= 0 or frame is None or frame.n_samples == 0:
                 # As recorded: byte for byte, and what cannot be joined (unreadable, unequal arrays)
                 # goes out as it is, for the relays to refuse.
-                if pending:
-                    yield _joined(pending)
-                    pending, pending_samples = [], 0
+                yield from flush()
                 yield (ReplayItem(record.topic, record.data) if frame is None else
-                       ReplayItem(record.topic, record.data, frame.first_sample,
-                                  frame.lengths[0] if len(set(frame.lengths)) == 1 else 0, frame.sample_rate_hz))
+                       ReplayItem(record.topic, record.data, frame.first_sample, frame.n_samples, frame.sample_rate_hz))
                 continue
             if pending and not _continues(pending[-1][0], frame):
-                yield _joined(pending)
-                pending, pending_samples = [], 0
+                yield from flush()
             pending.append((frame, record.data))
-            pending_samples += frame.lengths[0]
+            pending_samples += frame.n_samples
             if pending_samples >= batch_samples:
-                yield _joined(pending)
-                pending, pending_samples = [], 0
+                yield from flush()
         elif record.topic == topics.FAULT_EVENTS:
-            if pending:
-                yield _joined(pending)
-                pending, pending_samples = [], 0
+            yield from flush()
             yield ReplayItem(record.topic, record.data)
-    if pending:
-        yield _joined(pending)
+    yield from flush()
 
 
 def _continues(last: sv_cdr.SvFrame, frame: sv_cdr.SvFrame) -> bool:
     """Only a seamless continuation may be joined: a gap, a change of stream or quality stays visible."""
-    return (frame.first_sample == last.first_sample + last.lengths[0] and frame.sv_id == last.sv_id
+    return (frame.first_sample == last.first_sample + last.n_samples and frame.sv_id == last.sv_id
             and frame.conf_rev == last.conf_rev and frame.sample_rate_hz == last.sample_rate_hz
             and frame.quality == last.quality and frame.smp_synch == last.smp_synch)
 
