@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import pytest
 
-from iq_relay.comparison import CaseInfo, ComparisonRow, assemble_case, case_info, judge
+from iq_relay.comparison import CaseInfo, ComparisonRow, Zone, assemble_case, case_info, judge
+from iq_relay.kinds import default_zone
 
 FS = 5000.0
 
@@ -31,8 +32,23 @@ def test_rows_follow_the_elements_given_each_judged_with_its_trip_and_its_relays
                     judge(info, "t", "td21.zone1", "time", 1020),
                     judge(info, "q", "quad.zone1", "", 1100, unavailable=("outage", "gone at 1200"))]
     assert [r.verdict for r in rows] == ["outage", "correct trip", "correct trip"]
-    incomplete = assemble_case(info, elements, trips, complete=False, zone1_reach=0.4)
+    incomplete = assemble_case(info, elements, trips, complete=False, zones={("t", "td21.zone1", "time"): Zone(0.4, 0)})
     assert {r.verdict for r in incomplete} == {"incomplete"} and incomplete[1].expected == "external"
+
+
+def test_each_element_is_judged_against_its_own_zone_and_otherwise_its_kinds_default() -> None:
+    info = case_info("k", "SG", "ABCG", 0.85, 0.0, 0.0, FS, 1000, end_sample=1000 + int(0.2 * FS))
+    elements = [("t", "td21.zone1", "time"), ("q", "quad.zone1", ""), ("q", "quad.zone2", "")]
+    by_default = assemble_case(info, elements, {})
+    assert [r.expected for r in by_default] == ["external", "external", "not required"]  # 0.8, 0.8; 200 ms < 320 ms
+    zones = {("t", "td21.zone1", "time"): Zone(0.9, 0.0), ("q", "quad.zone1", ""): Zone(0.9, 0.01),
+             ("q", "quad.zone2", ""): Zone(1.2, 0.15)}
+    assert [r.expected for r in assemble_case(info, elements, {}, zones=zones)] == ["internal"] * 3
+    assert judge(info, "t", "td21.zone1", "time", None, zone=Zone(0.9, 0.0)).verdict == "missed trip"
+    assert judge(info, "t", "td21.zone1", "time", None).verdict == "correct restraint"
+    # The kinds' defaults are their settings' (iq_relay.kinds), not constants of the judgement.
+    assert default_zone("quad.zone2") == Zone(1.2, 0.3) and default_zone("td21.zone1") == Zone(0.8, 0.0)
+    assert default_zone("quad.zone1") == Zone(0.8, 0.01) and default_zone("nope") is None
 
 
 def _as_heard(case, info: CaseInfo, rows: list[ComparisonRow], n_samples: int, tmp_path) -> list[ComparisonRow]:
@@ -92,3 +108,39 @@ def test_the_logger_and_the_sweep_assemble_the_same_rows_for_the_same_case(m_f: 
     assert ("correct trip" if m_f < 0.8 else "correct restraint") in {r.verdict for r in swept}
     heard = sorted(_as_heard(case, info, swept, record.v.shape[0], tmp_path), key=key)
     assert heard == swept
+
+
+@pytest.mark.parametrize("reach, delay, expected", [([0.9], [0.0], "internal"), ([float("nan")], [0.0], "external"),
+                                                    ([0.9, 0.9], [0.0], "external")],
+                         ids=["stated", "nan-refused", "wrong-length-refused"])
+def test_the_logger_judges_an_element_against_the_zone_its_relay_states(reach, delay, expected, tmp_path) -> None:
+    """RelayState.reach_m / delay_s: a usable zone is what the element is judged against; a NaN or a list that
+    does not match the elements is refused with a warning and the kind's default (0.8) is used."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from iq_msgs.msg import FaultEvent, RelayState
+    from iq_relay.nodes.logger import ComparisonLogger
+
+    context = Context()
+    rclpy.init(context=context)
+    logger = ComparisonLogger(context=context, parameter_overrides=[
+        Parameter("out_dir", value=str(tmp_path)), Parameter("exit_after_cases", value=0)])
+    try:
+        event = dict(case_id="c", source_kind="SG", fault_type="ABCG", m_f=0.85, r_f_ohm=0.0, inception_deg=0.0,
+                     sample_rate_hz=FS)
+        logger._on_event(FaultEvent(event=FaultEvent.EVENT_CASE_START, sample=0, **event))
+        logger._on_event(FaultEvent(event=FaultEvent.EVENT_FAULT_INCEPTION, inception_sample=500, sample=500, **event))
+        for k in range(0, 2000, 25):
+            logger._on_state(RelayState(relay_id="t", elements=["td21.zone1"], criterion="time", reach_m=reach,
+                                        delay_s=delay, sample=k, blocked=False))
+        logger._on_event(FaultEvent(event=FaultEvent.EVENT_CASE_END, sample=2000, **event))
+        logger.finish()
+        (row,) = logger.rows
+        assert (row.relay, row.expected, row.verdict) == ("t", expected, "missed trip" if expected == "internal"
+                                                           else "correct restraint")
+        assert logger._bad_zones == (set() if expected == "internal" else {"t"})
+    finally:
+        logger.destroy_node()
+        rclpy.shutdown(context=context)

@@ -53,7 +53,7 @@ def test_trip_round_trip(relay: str, element: str, loops: list[str], sample: int
 @given(event=st.integers(0, 5), m_f=floats, r_f=floats, sample=u64, inception=u64, case=text, poles=text)
 def test_fault_event_round_trip(event: int, m_f: float, r_f: float, sample: int, inception: int, case: str, poles: str) -> None:
     msg = FaultEvent(event=event, case_id=case, source_kind="GFM2", fault_type="ABCG", m_f=m_f, r_f_ohm=r_f,
-                     inception_deg=0.0, reach_m=0.8, inception_sample=inception, sample=sample, poles=poles, relay_id="x")
+                     inception_deg=0.0, inception_sample=inception, sample=sample, poles=poles, relay_id="x")
     msg.inception_stamp.sec, msg.inception_stamp.nanosec = 5, 999_999_999
     assert_same(msg, deserialize_message(serialize_message(msg), FaultEvent))
 

@@ -237,6 +237,41 @@ def test_scripts_run_runs_the_relays_of_the_file(tmp_path: Path) -> None:
     assert [(r["relay"], r["element"], r["verdict"]) for r in rows] == [("td21_k11", "td21.zone1", "correct trip")]
 
 
+def _reach_file(tmp_path: Path, reach: float) -> Path:
+    """A TD21 and a quadrilateral whose zone 1 reaches `reach` of the line (the lab's: 0.8)."""
+    doc = yaml.safe_load(DEFAULT_RELAYS_FILE.read_text())
+    td21, quad = doc["td21_time"]["ros__parameters"], doc["quad"]["ros__parameters"]
+    td21["reach"] = quad["zone1"]["reach"] = reach
+    path = tmp_path / f"reach{reach:g}.yaml"
+    path.write_text(yaml.safe_dump({"td21_far": {"ros__parameters": td21}, "quad_far": {"ros__parameters": quad}}))
+    return path
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_each_element_is_judged_against_its_own_reach_live_and_in_the_sweep(tmp_path: Path) -> None:
+    """Zone 1 set to 0.9 of the line: a fault at 0.85 is internal for it (it was judged against 0.8, external).
+    The relays state their zones (RelayState.reach_m / delay_s) and the logger judges by them; the sweep by the
+    settings it ran; both give the same rows."""
+    from iq_lab.sweep import SweepCase, run_case
+
+    relays_file = _reach_file(tmp_path, 0.9)
+    done = run_on_own_domain([sys.executable, "-m", "iq_lab.graph", "--open-loop", "--no-record", "--source", "SG",
+                              "--mf", "0.85", "--rf", "0", "--duration", "0.35", "--relays", str(relays_file),
+                              "--out", str(tmp_path / "run")])
+    assert done.returncode == 0, done.stderr[-3000:]
+    live = {(r["relay"], r["element"]): (r["expected"], r["verdict"])
+            for r in csv.DictReader((tmp_path / "run" / "comparison.csv").open())}
+    assert live[("td21_far", "td21.zone1")][0] == "internal"
+    assert live[("quad_far", "quad.zone1")][0] == "internal"
+    assert live[("quad_far", "quad.zone2")][0] == "not required"  # zone 2's 300 ms outlast this run's fault
+    swept = {(r.relay, r.element): (r.expected, r.verdict)
+             for r in run_case(SweepCase("SG", "ABCG", 0.85, 0.0, 0.0), relays=load_relays(relays_file)).rows}
+    assert swept == live
+    # A solid SG fault 5 % inside the reach: every zone-1 element trips (not a knife-edge).
+    assert {live[k][1] for k in [("td21_far", "td21.zone1"), ("quad_far", "quad.zone1")]} == {"correct trip"}
+
+
 @pytest.mark.parametrize("module", ["iq_lab.graph", "iq_relay.replay", "iq_lab.sweep"])
 def test_every_tool_refuses_a_bad_relays_file_in_one_line_before_anything_starts(tmp_path: Path, module: str) -> None:
     doc = yaml.safe_load(DEFAULT_RELAYS_FILE.read_text())

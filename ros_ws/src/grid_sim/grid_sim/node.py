@@ -35,7 +35,6 @@ from iq_common.runs import RunFilter
 from iq_common.params import ParamSpec, declare
 from iq_common.runtime import run_nodes
 from iq_common.simclock import ClockPublisher, wall_timer
-from grid_sim.system import ZONE1_REACH
 from iq_common.timebase import epoch_now_ns, sample_stamp_ns, split_ns
 from iq_msgs.msg import FaultEvent, SampledValues, StreamProgress, Trip
 
@@ -209,7 +208,7 @@ class GridSimNode(Node):
                        stamp_ns: int | None = None) -> None:
         sc = self.scenario
         msg = FaultEvent(event=event, run_id=self.run.run_id, case_id=self.case_id, source_kind=sc.source, fault_type=sc.fault_type,
-                         m_f=sc.m_f, r_f_ohm=sc.r_f_ohm, inception_deg=sc.inception_deg, reach_m=ZONE1_REACH,
+                         m_f=sc.m_f, r_f_ohm=sc.r_f_ohm, inception_deg=sc.inception_deg,
                          sample_rate_hz=self._fs, sample=sample, poles=poles, relay_id=relay_id)
         inception = next((e for e in self._sim.events if e.kind == "fault_inception"), None)
         if inception is not None:

@@ -96,8 +96,8 @@ def _cell(row: SweepRow | None) -> str:
 def _grid_section(rows: Sequence[SweepRow]) -> list[str]:
     out = ["## Trip grids", "",
            "Cells: trip time in ms from fault inception, — no trip. **Bold ✗**: a wrong verdict (missed trip, "
-           "overreach or spurious trip); *italics*: not judged. Rows at or beyond the reach "
-           f"({ZONE1_REACH:g}) are external faults for zone 1.", ""]
+           "overreach or spurious trip); *italics*: not judged. Rows marked (ext.) are at or beyond the element's "
+           "reach as set: external faults for it.", ""]
     scenarios = dict.fromkeys((r.source, r.sir, r.gfm_frt, r.fault_type, r.inception_deg) for r in rows)
     for source, sir, frt, fault, inception in scenarios:
         group = [r for r in rows
@@ -110,7 +110,8 @@ def _grid_section(rows: Sequence[SweepRow]) -> list[str]:
                     "| m_f \\ R_f (Ω) | " + " | ".join(f"{r:g}" for r in r_fs) + " |",
                     "| --- |" + " --- |" * len(r_fs)]
             for m in m_fs:
-                label = f"{m:g}" if m < ZONE1_REACH else f"{m:g} (ext.)"
+                external = any(r.expected == "external" for (m_f, _), r in cells.items() if m_f == m)
+                label = f"{m:g} (ext.)" if external else f"{m:g}"
                 out.append(f"| {label} | " + " | ".join(_cell(cells.get((m, r))) for r in r_fs) + " |")
             out.append("")
     return out
@@ -379,7 +380,8 @@ def write_report(results_csv: Path, out_dir: Path) -> Path:
     lines = ["# Fault sweep report", "",
              f"{len(cases)} cases, {len(rows)} rows, from `{results_csv}`. Relays as the node graph runs them "
              "(iq_lab.graph.DEFAULT_RELAYS, settings of iq_relay.channel.default_values), judged by "
-             f"iq_relay.comparison.judge; reach {ZONE1_REACH:g} of the line.", ""]
+             "iq_relay.comparison.judge, each element against its own reach as set (the lab's zone 1: "
+             f"{ZONE1_REACH:g} of the line).", ""]
     lines += _summary_section(rows) + _grid_section(rows)
     estimates_path = results_csv.parent / CASES_NAME
     lines += _agreement_section(rows, read_estimates(estimates_path) if estimates_path.exists() else None)

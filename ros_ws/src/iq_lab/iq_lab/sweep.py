@@ -217,8 +217,9 @@ def run_case(case: SweepCase, traces_dir: Path | None = None, relays: Sequence[R
         elements = [(relay.relay_id, element, channel.criterion) for element in channel.elements]
         first_trips = {(relay.relay_id, e, channel.criterion): first_trip[f"{relay.relay_id}/{e}"].sample
                        for e in channel.elements if f"{relay.relay_id}/{e}" in first_trip}
+        zones = dict(zip(elements, channel.zones))  # each element judged against its own reach, as the logger does
         rows += [SweepRow(**asdict(row), sir=case.sir, gfm_frt=case.gfm_frt)
-                 for row in assemble_case(info, elements, first_trips)]
+                 for row in assemble_case(info, elements, first_trips, zones=zones)]
         channels[relay.relay_id] = (channel, out)
     # The report's traces are those of the lab's relay ids (a relays file without them has none).
     if traces_dir is not None and info.inception_sample is not None and {"td21_time", "quad"} <= channels.keys():

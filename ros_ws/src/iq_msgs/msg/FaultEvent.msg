@@ -18,7 +18,6 @@ string fault_type         # "ABCG", "AG", "BC", "BCG", "ABC", "none"
 float64 m_f               # fault distance from the relay, per unit of line length
 float64 r_f_ohm           # fault resistance per phase
 float64 inception_deg     # point-on-wave of v_a at inception
-float64 reach_m           # the zone-1 reach the case is judged against, per unit of line length
 float64 sample_rate_hz    # of the stream the sample counters below count
 
 uint64 inception_sample   # sample counter of the fault inception (valid once the fault is applied)

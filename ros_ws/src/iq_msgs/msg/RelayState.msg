@@ -7,6 +7,9 @@ string run_id            # the run this message belongs to: a consumer ignores o
 string relay_id
 string element_kind       # "td21" or "quad"
 string[] elements         # the elements this relay decides with, e.g. ["quad.zone1", "quad.zone2"]
+float64[] reach_m         # each element's reach as set, per unit of line length (order of elements):
+                          # the comparison logger judges the element's cases against it
+float64[] delay_s         # each element's time delay as set (s; 0: instantaneous)
 string criterion          # TD21: the published criterion, "time" or "threshold"
 uint64 sample             # the sample the values belong to
 string[] loops            # loop names, the order of every array below

@@ -15,7 +15,7 @@ from typing import Any
 
 from iq_relay.core import TripEvent
 from iq_relay.guard import GuardDecision, StreamGuard, Verdict
-from iq_relay.kinds import KIND_NAMES, NOMINAL_FS_HZ, RELAY_KINDS, ZONE_FIELDS, relay_kind
+from iq_relay.kinds import KIND_NAMES, NOMINAL_FS_HZ, RELAY_KINDS, ZONE_FIELDS, Zone, relay_kind
 from iq_relay.stream import SampleBatch
 
 __all__ = ["KINDS", "ELEMENTS", "ZONE_FIELDS", "default_values", "build_settings", "RelayChannel", "Decision",
@@ -76,6 +76,11 @@ class RelayChannel:
     @property
     def elements(self) -> Sequence[str]:
         return self.relay_kind.elements
+
+    @property
+    def zones(self) -> tuple[Zone, ...]:
+        """Each element's reach and delay as it is set now, in the order of `elements`."""
+        return self.relay_kind.zones(self.settings)
 
     def reconfigure(self, values: Mapping[str, Any]) -> None:
         """New settings (validated first: a bad value raises and leaves the channel as it was)."""

@@ -4,8 +4,8 @@ The same judgement serves the live comparison logger, replays and offline
 sweeps, so a number in a table means the same thing wherever it came from.
 No ROS import.
 
-Expected outcome of an element with reach m_reach (per unit of line length)
-for a fault at m_f: "internal" when m_f < m_reach (it must trip), "external"
+Expected outcome of an element with reach m_reach (per unit of line length, as
+its relay is set: each element is judged against its own zone) for a fault at m_f: "internal" when m_f < m_reach (it must trip), "external"
 otherwise (it must not); a run with no fault is "no fault" (must not trip).
 Verdicts: correct trip, missed trip, overreach (tripped for an external
 fault), spurious trip (tripped with no fault, or before the fault began),
@@ -26,14 +26,12 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+from iq_relay.kinds import Zone, default_zone
 from iq_relay.line import ZONE1_REACH
 
-__all__ = ["CaseInfo", "ComparisonRow", "judge", "case_info", "assemble_case", "element_reach", "write_rows", "csv_record", "row_from_csv",
-           "format_table", "summarise", "COLUMNS"]
+__all__ = ["CaseInfo", "ComparisonRow", "Zone", "judge", "case_info", "assemble_case", "element_zone", "write_rows",
+           "csv_record", "row_from_csv", "format_table", "summarise", "COLUMNS", "ZONE1_REACH"]
 
-# Zone reaches of the elements, per unit of line length (SPEC §1, §4), and zone 2's delay (SPEC §4).
-ZONE2_REACH = 1.2
-ZONE2_DELAY_S = 0.300
 # A delayed zone needs its delay plus one DFT window of the fault before it can be judged.
 ZONE_DELAY_MARGIN_S = 0.020
 
@@ -72,13 +70,10 @@ class ComparisonRow:
 COLUMNS = tuple(f.name for f in fields(ComparisonRow))
 
 
-def element_reach(element: str, zone1_reach: float = ZONE1_REACH) -> float:
-    return ZONE2_REACH if element.endswith("zone2") else zone1_reach
-
-
-def element_delay_s(element: str) -> float:
-    """The default time delay of an element (SPEC §4: zone 2, 300 ms); 0 for instantaneous zones."""
-    return ZONE2_DELAY_S if element.endswith("zone2") else 0.0
+def element_zone(element: str, zone: Zone | None = None) -> Zone:
+    """What `element` is judged against: `zone` as its relay said it (RelayState, or the settings the sweep
+    ran), else its kind's default (iq_relay.kinds.default_zone), else the lab's zone-1 reach, no delay."""
+    return zone if zone is not None else (default_zone(element) or Zone(ZONE1_REACH, 0.0))
 
 
 UNAVAILABLE = ("no data", "blocked", "outage")  # verdicts of an element that could not decide
@@ -88,9 +83,12 @@ UNKNOWN = "unknown"
 
 
 def judge(case: CaseInfo, relay: str, element: str, criterion: str, trip_sample: int | None,
-          zone1_reach: float = ZONE1_REACH, complete: bool = True,
+          zone: Zone | None = None, complete: bool = True,
           unavailable: tuple[str, str] | None = None) -> ComparisonRow:
     """The row for one element in one case, given its first trip's deciding sample (or None).
+
+    zone: the element's reach and delay as set (None: its kind's default, see element_zone); a fault
+    nearer than the reach is internal, one that lasted less than the delay does not require a trip.
 
     complete=False: the data ended before the case did (a replay of an interrupted run): the verdict
     is "incomplete", whatever tripped, never that of a finished case; its expected outcome is still
@@ -102,14 +100,15 @@ def judge(case: CaseInfo, relay: str, element: str, criterion: str, trip_sample:
     if unavailable is not None and unavailable[0] not in UNAVAILABLE:
         raise ValueError(f"unavailable verdict must be one of {UNAVAILABLE}, got {unavailable[0]!r}")
     faulted = case.fault_type != "none" and (case.inception_sample is not None or not complete)
+    reach_m, delay_s = element_zone(element, zone)
     if case.fault_type == UNKNOWN:
         expected = UNKNOWN  # no ground truth (a foreign record replayed without --expect): nothing to judge by
     elif not faulted:
         expected = "no fault"
-    elif case.fault_duration_s is not None and case.fault_duration_s < element_delay_s(element) + ZONE_DELAY_MARGIN_S:
+    elif delay_s > 0.0 and case.fault_duration_s is not None and case.fault_duration_s < delay_s + ZONE_DELAY_MARGIN_S:
         expected = "not required"
     else:
-        expected = "internal" if case.m_f < element_reach(element, zone1_reach) else "external"
+        expected = "internal" if case.m_f < reach_m else "external"
     tripped = trip_sample is not None
     trip_time_ms = None
     if trip_sample is not None and case.fault_type != "none" and case.inception_sample is not None:
@@ -146,19 +145,20 @@ def case_info(case_id: str, source: str, fault_type: str, m_f: float, r_f_ohm: f
 
 
 def assemble_case(case: CaseInfo, elements: Iterable[tuple[str, str, str]],
-                  first_trips: Mapping[tuple[str, str, str], int], *, zone1_reach: float = ZONE1_REACH,
-                  complete: bool = True,
+                  first_trips: Mapping[tuple[str, str, str], int], *,
+                  zones: Mapping[tuple[str, str, str], Zone] | None = None, complete: bool = True,
                   unavailable: Mapping[str, tuple[str, str] | None] | None = None) -> list[ComparisonRow]:
     """The judged rows of one case, one per (relay, element, criterion) of `elements`, in their order.
 
     first_trips: the deciding sample of each element's first operate decision in the case (absent: it
-    did not trip); unavailable: per relay, why it could not decide (see judge), absent or None when it
+    did not trip); zones: each element's reach and delay as set (absent: its kind's default, see
+    element_zone); unavailable: per relay, why it could not decide (see judge), absent or None when it
     could. The comparison logger passes what it heard, the sweep what it simulated: the same inputs give
     the same rows.
     """
-    why = unavailable or {}
+    why, set_zones = unavailable or {}, zones or {}
     return [judge(case, relay, element, criterion, first_trips.get((relay, element, criterion)),
-                  zone1_reach=zone1_reach, complete=complete, unavailable=why.get(relay))
+                  zone=set_zones.get((relay, element, criterion)), complete=complete, unavailable=why.get(relay))
             for relay, element, criterion in elements]
 
 

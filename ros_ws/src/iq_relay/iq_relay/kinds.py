@@ -12,16 +12,26 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from functools import cache
+from typing import Any, NamedTuple
 
 from iq_relay.core import QuadElement, QuadSettings, TD21Element, TD21Settings, ZoneSettings
 from iq_relay.line import LAB_LINE
 
-__all__ = ["RelayKind", "Param", "RELAY_KINDS", "KIND_NAMES", "relay_kind", "NOMINAL_FS_HZ", "ZONE_FIELDS"]
+__all__ = ["RelayKind", "Param", "Zone", "RELAY_KINDS", "KIND_NAMES", "relay_kind", "default_zone", "NOMINAL_FS_HZ",
+           "ZONE_FIELDS"]
 
 NOMINAL_FS_HZ = 5000.0  # SPEC §1; a channel is set for the rate its stream actually has
 
 Param = tuple[str, str, "tuple[float, float] | None"]  # (flat name, description, ROS descriptor range)
+
+
+class Zone(NamedTuple):
+    """What a case is judged against for one element: a fault nearer than `reach_m` is internal (it must
+    trip), and a fault shorter than the element's time delay does not require it to."""
+
+    reach_m: float  # per unit of line length
+    delay_s: float  # the zone's time delay (0: instantaneous)
 
 
 @dataclass(frozen=True)
@@ -38,6 +48,7 @@ class RelayKind:
     node_class: str  # its node class in iq_relay.nodes.relay
     default_node_name: str
     fill_state: Callable[[Any, Any], None]  # (RelayState message, element output): the kind's own fields
+    zones: Callable[[Any], tuple[Zone, ...]]  # settings -> each element's reach and delay, in element order
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -131,11 +142,13 @@ RELAY_KINDS: dict[str, RelayKind] = {k.name: k for k in (
     RelayKind("td21", ("td21.zone1",), _TD21_PARAMS, _td21_defaults, _td21_settings, TD21Element,
               events=lambda out, criterion: out.trips(criterion), criterion=lambda s: str(s.criterion),
               arm_samples=lambda s: s.frontend.arm_samples, node_class="TD21RelayNode",
-              default_node_name="td21_relay", fill_state=_td21_state),
+              default_node_name="td21_relay", fill_state=_td21_state,
+              zones=lambda s: (Zone(float(s.reach), 0.0),)),
     RelayKind("quad", ("quad.zone1", "quad.zone2"), _QUAD_PARAMS, _quad_defaults, _quad_settings, QuadElement,
               events=lambda out, criterion: out.events, criterion=lambda s: "",
               arm_samples=lambda s: s.arm_samples, node_class="QuadRelayNode",
-              default_node_name="quad_relay", fill_state=_quad_state),
+              default_node_name="quad_relay", fill_state=_quad_state,
+              zones=lambda s: tuple(Zone(float(z.reach), float(z.delay_s)) for z in (s.zone1, s.zone2))),
 )}
 KIND_NAMES = tuple(RELAY_KINDS)
 
@@ -146,3 +159,17 @@ def relay_kind(name: str) -> RelayKind:
         return RELAY_KINDS[name]
     except (KeyError, TypeError):
         raise ValueError(f"unknown relay kind {name!r}; choose one of {KIND_NAMES}") from None
+
+
+@cache
+def _default_zones() -> dict[str, Zone]:
+    zones: dict[str, Zone] = {}
+    for k in RELAY_KINDS.values():
+        zones.update(zip(k.elements, k.zones(k.settings(k.defaults(), NOMINAL_FS_HZ))))
+    return zones
+
+
+def default_zone(element: str) -> Zone | None:
+    """The reach and delay an element has with its kind's default settings (None: no kind has it): what a
+    case is judged against when the element's relay never said its own (iq_relay.comparison.judge)."""
+    return _default_zones().get(element)

@@ -11,6 +11,7 @@ trips.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -26,8 +27,8 @@ from iq_common.runs import RunFilter
 from iq_common.simclock import wall_timer
 from iq_common.runtime import run_nodes
 from iq_msgs.msg import FaultEvent, RelayState, StreamProgress, Trip
-from iq_relay.comparison import (ZONE1_REACH, ComparisonRow, assemble_case, case_info, format_table, write_json,
-                               write_rows)
+from iq_relay.comparison import (ComparisonRow, Zone, assemble_case, case_info, format_table, write_json,
+                                 write_rows)
 
 __all__ = ["ComparisonLogger", "main"]
 
@@ -89,6 +90,10 @@ class ComparisonLogger(Node):
         self.out_dir = Path(p["out_dir"])
         self._exit_after = int(p["exit_after_cases"])
         self._elements: set[tuple[str, str, str]] = set()
+        # Each element's reach and delay as its relay last stated them (RelayState): what its rows are judged
+        # against; an element never heard of is judged against its kind's default (comparison.element_zone).
+        self._zones: dict[tuple[str, str, str], Zone] = {}
+        self._bad_zones: set[str] = set()  # relays whose states carried no usable zones (said once)
         for spec in p["relays"]:
             if spec:
                 relay, element, criterion = (spec.split("/") + ["", ""])[:3]
@@ -178,6 +183,7 @@ class ComparisonLogger(Node):
             return
         for element in msg.elements:
             self._elements.add((msg.relay_id, element, msg.criterion))
+        self._learn_zones(msg)
         if self._case is not None:
             self._heard.setdefault(msg.relay_id, _Heard()).state(msg)
         if msg.relay_id in self._down:
@@ -191,6 +197,20 @@ class ComparisonLogger(Node):
             gap = now - self._last_state[msg.relay_id][0]
             self._state_interval[msg.relay_id] = 0.9 * self._state_interval.get(msg.relay_id, gap) + 0.1 * gap
         self._last_state[msg.relay_id] = (now, int(msg.sample))
+
+    def _learn_zones(self, msg: RelayState) -> None:
+        reach, delay = list(msg.reach_m), list(msg.delay_s)
+        usable = (len(reach) == len(delay) == len(msg.elements)
+                  and all(math.isfinite(r) and r > 0.0 and math.isfinite(d) and d >= 0.0 for r, d in zip(reach, delay)))
+        if not usable:
+            if msg.relay_id not in self._bad_zones:
+                self._bad_zones.add(msg.relay_id)
+                self.get_logger().warning(
+                    f"relay {msg.relay_id} states no usable reach/delay for {list(msg.elements)} (reach_m {reach}, "
+                    f"delay_s {delay}): its elements are judged against their kind's default zones")
+            return
+        for element, r, d in zip(msg.elements, reach, delay):
+            self._zones[(msg.relay_id, element, msg.criterion)] = Zone(r, d)
 
     def _check_outages(self) -> None:
         # After the case's end every relay falls silent: that is not an outage.
@@ -219,8 +239,7 @@ class ComparisonLogger(Node):
         case = case_info(c.case_id, c.source_kind, c.fault_type, c.m_f, c.r_f_ohm, c.inception_deg, c.sample_rate_hz,
                          self._inception, cleared_sample=self._cleared, end_sample=self._end)
         elements = sorted(self._elements)
-        rows = assemble_case(case, elements, self._first_trip, zone1_reach=c.reach_m or ZONE1_REACH,
-                             complete=not self._incomplete,
+        rows = assemble_case(case, elements, self._first_trip, zones=self._zones, complete=not self._incomplete,
                              unavailable={relay: self._unavailable(relay) for relay, _, _ in elements})
         self.rows += rows
         csv_path, json_path = write_rows(self.rows, self.out_dir)

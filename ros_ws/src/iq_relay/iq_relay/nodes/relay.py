@@ -167,7 +167,9 @@ class RelayNode(Node):
 
     def _publish_state(self, out: Any, sample: int, blocked: bool) -> None:
         msg = RelayState(run_id=self.run.run_id, relay_id=self.relay_id, element_kind=self.kind, sample=sample,
-                         elements=list(self.channel.elements), criterion=self.channel.criterion, loops=list(LOOPS),
+                         elements=list(self.channel.elements), reach_m=[z.reach_m for z in self.channel.zones],
+                         delay_s=[z.delay_s for z in self.channel.zones], criterion=self.channel.criterion,
+                         loops=list(LOOPS),
                          blocked=blocked, blocked_reason=self._reason if blocked else "")
         self._stamp(msg.header, sample)
         if out is not None:
