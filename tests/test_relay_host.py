@@ -1,8 +1,8 @@
 """A relay host without the simulator (issue 14.4): the IED's install alone, in a network namespace of its own.
 
-An install holding iq_msgs, iq_common and iq_relay only (a copy of the
-workspace's install without grid_sim and iq_lab: `import grid_sim` fails
-there) runs the relays, the comparison logger and the recorder in their own
+An install holding iq_msgs, iq_common and iq_relay only (built by colcon
+from the sources with `--packages-select`, no grid_sim or iq_lab: `import
+grid_sim` fails there) runs the relays, the comparison logger and the recorder in their own
 network namespace, joined to the root namespace by a veth pair. A replay in
 the root namespace feeds them a bag of a live run over Fast DDS on UDP
 through the veth (shared memory is switched off on both sides, so nothing
@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -94,22 +93,24 @@ def link() -> Iterator[Link]:
 
 @pytest.fixture(scope="module")
 def relay_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The workspace's install with the relay side's packages only (and colcon's setup scripts).
-
-    A symlink install finds each package's Python in ../../build/PKG (the develop hooks): the copy has a
-    build/ beside it with the relay side's packages only, linked to the workspace's.
-    """
+    """An install of the relay side alone, built from the sources by colcon (`--packages-select`, a plain
+    install: it holds copies, nothing points back into this checkout), as an IED host would be set up."""
     ws = tmp_path_factory.mktemp("relay_ws")
-    base, build = ws / "install", ws / "build"
-    base.mkdir()
-    build.mkdir()
-    for f in INSTALL.iterdir():
-        if f.is_file():
-            shutil.copy2(f, base / f.name)
-    for pkg in RELAY_SIDE:
-        shutil.copytree(INSTALL / pkg, base / pkg, symlinks=True)
-        (build / pkg).symlink_to(INSTALL.parent / "build" / pkg)
+    env = {k: v for k, v in os.environ.items() if k not in ("CMAKE_PREFIX_PATH", "COLCON_PREFIX_PATH", "PYTHONPATH")}
+    env.update(AMENT_PREFIX_PATH=str(VENV), PATH=f"{VENV}/bin:{env.get('PATH', '/usr/bin:/bin')}")
+    done = subprocess.run(
+        [str(VENV / "bin" / "colcon"), "--log-base", str(ws / "log"), "--log-level", "error", "build",
+         "--base-paths", str(ROOT / "ros_ws" / "src"), "--packages-select", *RELAY_SIDE,
+         "--build-base", str(ws / "build"), "--install-base", str(ws / "install"),
+         "--event-handlers", "console_cohesion-", "summary-",
+         "--cmake-args", "-DBUILD_TESTING=OFF", f"-DPython3_EXECUTABLE={VENV / 'bin' / 'python'}"],
+        capture_output=True, text=True, timeout=600, cwd=ws, env=env)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    base = ws / "install"
     assert sorted(p.name for p in base.iterdir() if p.is_dir()) == sorted(RELAY_SIDE)
+    # A plain install: the relay's Python is a copy, not a link into the sources.
+    installed = list(base.glob("iq_relay/lib/python*/site-packages/iq_relay/nodes/relay.py"))
+    assert len(installed) == 1 and not installed[0].is_symlink()
     return base
 
 
