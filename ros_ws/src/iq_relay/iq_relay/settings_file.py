@@ -27,7 +27,8 @@ core's default for the lab's line (iq_relay.channel.default_values).
 `SettingsFileError` of one line naming the file, the relay, the setting and
 its range. `scripts/settings` (main below) derives a file for any line by the
 rules of iq_relay/core/_settings.py (TD21Settings.from_line,
-QuadSettings.from_line).
+QuadSettings.from_line); given the sources' impedances (--source-z1 ...), the
+quadrilateral's zone shapes by those rules too (iq_relay/zone_rules.py).
 """
 
 from __future__ import annotations
@@ -61,6 +62,12 @@ _IMPEDANCE = {"r1_ohm", "l1_h", "r0_ohm", "l0_h", "r_lg_ohm", "r_ll_ohm", "r_lef
 _VOLTAGE = {"dv_pickup_v", "e_threshold_vs"}
 _CURRENT = {"di_pickup_a", "i_min_a"}
 _MILE_KM = 1.609344  # international mile
+# iq_relay.zone_rules.RF_DESIGN_OHM (not imported before the command line is checked: it takes scipy; a test
+# holds the two equal).
+RF_DESIGN_DEFAULT = 15.0
+RF_DESIGN_RANGE = (0.0, 1e4)  # ohms, primary; the upper end is scripts/run's largest --rf
+EXPORT_RANGE = (-10.0, 10.0)  # pu of the nominal power; the load flow refuses what the line cannot carry
+ZONE_SHAPES = ("tilt_deg", "tilt_lg_deg", "r_ll_ohm", "r_lg_ohm", "r_left_ohm")  # what iq_relay.zone_rules sets
 
 
 class SettingsFileError(LabError, ValueError):
@@ -231,10 +238,12 @@ def _get(obj: Any, dotted: str) -> Any:
 
 
 def derive(line: ProtectedLine, *, v_nominal_ll_v: float, s_nominal_va: float, vt_ratio: float = 1.0,
-           ct_ratio: float = 1.0, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+           ct_ratio: float = 1.0, overrides: Mapping[str, Any] | None = None,
+           zones: Mapping[str, float] | None = None) -> dict[str, Any]:
     """The relays document for `line`: TD21 (time and threshold criteria) and the quadrilateral, every
-    value by the cores' from_line rules at the given nominal voltage and power, then `overrides` (flat
-    names, applied to every relay that has the setting)."""
+    value by the cores' from_line rules at the given nominal voltage and power, the quadrilateral's zone
+    shapes replaced by `zones` (flat names, `zone1.tilt_deg`: iq_relay.zone_rules.ZoneRules.values()),
+    then `overrides` (flat names, applied to every relay that has the setting)."""
     from iq_relay.channel import default_values
     from iq_relay.core import QuadSettings, TD21Settings
 
@@ -242,6 +251,10 @@ def derive(line: ProtectedLine, *, v_nominal_ll_v: float, s_nominal_va: float, v
     common = dict(f_hz=line.f_hz, v_nominal_ll_v=v_nominal_ll_v, s_nominal_va=s_nominal_va)
     made = {"td21": TD21Settings.from_line(line, fs, **common), "quad": QuadSettings.from_line(line, fs, **common)}
     overrides = dict(overrides or {})
+    zones = dict(zones or {})
+    unknown = sorted(set(zones) - set(default_values("quad")))
+    if unknown:
+        raise SettingsFileError(f"zone shape {unknown[0]!r}: the quadrilateral has no such setting")
     for name in overrides:
         if not any(name in default_values(kind) for kind in made):
             raise SettingsFileError(f"--set {name}: no relay has such a setting")
@@ -251,6 +264,8 @@ def derive(line: ProtectedLine, *, v_nominal_ll_v: float, s_nominal_va: float, v
         defaults = default_values(kind)
         flat = {name: type(defaults[name])(_get(made[kind], name)) for name in defaults}
         flat.update(extra)
+        if kind == "quad":
+            flat.update({k: type(defaults[k])(v) for k, v in zones.items()})
         flat.update({k: v for k, v in overrides.items() if k in defaults})
         params: dict[str, Any] = {"kind": kind, "vt_ratio": float(vt_ratio), "ct_ratio": float(ct_ratio)}
         for name, value in flat.items():
@@ -267,16 +282,30 @@ def dump(doc: Mapping[str, Any], header: Sequence[str] = ()) -> str:
     return "".join(f"# {line}\n" if line else "#\n" for line in header) + yaml.safe_dump(dict(doc), sort_keys=False)
 
 
-def _complex(text: str, option: str) -> complex:
+def _complex(text: str, option: str, *, source: bool = False) -> complex:
+    """R+jX; a line's R and X both > 0, a source's R >= 0 (a transformer's leakage is all X) and X > 0."""
     compact = text.replace(" ", "").replace("i", "j")
     compact = re.sub(r"([+-])j([0-9.]+(?:[eE][+-]?[0-9]+)?)$", r"\1\2j", compact)  # R+jX as Python's R+Xj
     try:
         z = complex(compact)
     except ValueError:
         raise SettingsFileError(f"{option} {text!r}: expected R+jX in ohms, e.g. 7.14+j43.5") from None
-    if not (z.real > 0 and z.imag > 0 and cmath.isfinite(z)):
+    if source and not (z.real >= 0 and z.imag > 0 and cmath.isfinite(z)):
+        raise SettingsFileError(f"{option} {text!r}: R must be >= 0 and X positive, both finite")
+    if not source and not (z.real > 0 and z.imag > 0 and cmath.isfinite(z)):
         raise SettingsFileError(f"{option} {text!r}: R and X must both be positive and finite")
     return z
+
+
+def _number(text: str, option: str, lo: float, hi: float, what: str, *, open_lo: bool = False) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise SettingsFileError(f"{option} {text!r}: expected a number ({what})") from None
+    if not (math.isfinite(value) and (lo < value if open_lo else lo <= value) and value <= hi):
+        bounds = f"{'(' if open_lo else '['}{lo:g}, {hi:g}]"
+        raise SettingsFileError(f"{option} {text} is out of range; allowed: {bounds} ({what})")
+    return value
 
 
 def _ratio_text(text: str, option: str) -> float:
@@ -312,7 +341,10 @@ def build_parser() -> argparse.ArgumentParser:
                "themselves in secondary ones (impedances × CT/VT, voltages / VT, currents / CT).\n\n"
                "  scripts/settings --lab --out relays.yaml\n"
                "  scripts/settings --line-z1 0.3061+j0.6271 --line-z0 0.7736+j1.9372 --per mile --length 2 "
-               "--f 60 --v-nominal-kv 4.16 --s-nominal-mva 5 --set zone1.r_lg_ohm=1.5 --out feeder.yaml")
+               "--f 60 --v-nominal-kv 4.16 --s-nominal-mva 5 --set zone1.r_lg_ohm=1.5 --out feeder.yaml\n\n"
+               "With --source-z1/--source-z0 (and, for a line fed from both ends, --remote-z1/--remote-z0) the "
+               "quadrilateral's tilts and blinders follow the rules of core/_settings.py for this line "
+               "(iq_relay/zone_rules.py); without them they are the lab line's, to be reviewed.")
     p.add_argument("--lab", action="store_true", help="the lab's 220 kV line (iq_relay.line.LAB_LINE) and its "
                    "nominal voltage and power: the shipped config/lab_relays.yaml")
     p.add_argument("--line-z1", metavar="R+jX", help="positive-sequence impedance of the line")
@@ -327,6 +359,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="nominal power, MVA (current pickups, I_min; default 300)")
     p.add_argument("--vt", default="1", metavar="RATIO", help="VT ratio, primary/secondary (default 1: primary values)")
     p.add_argument("--ct", default="1", metavar="RATIO", help="CT ratio, primary/secondary (default 1)")
+    p.add_argument("--source-z1", metavar="R+jX", help="the source behind the relay, positive (= negative) "
+                   "sequence, as seen at the relay bus: with --source-z0 the quadrilateral's zone shapes are derived "
+                   "for this line (iq_relay/zone_rules.py)")
+    p.add_argument("--source-z0", metavar="R+jX", help="the source behind the relay, zero sequence, at the relay "
+                   "bus (what feeds earth-fault current there, e.g. a grounded transformer's leakage)")
+    p.add_argument("--remote-z1", metavar="R+jX", help="the source at the far bus, positive sequence (with "
+                   "--remote-z0; without them the line is radial)")
+    p.add_argument("--remote-z0", metavar="R+jX", help="the source at the far bus, zero sequence")
+    p.add_argument("--export-pu", metavar="P", help="pre-fault power from the relay bus into the line, pu of "
+                   "--s-nominal-mva (relay bus at nominal voltage, remote EMF 1 pu; default 1: exporting, the "
+                   "case the tilt is for)")
+    p.add_argument("--rf-design", metavar="OHMS", help="design fault resistance per faulted phase, primary "
+                   f"ohms (default {RF_DESIGN_DEFAULT:g}, the lab's)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a setting in every relay that has it (e.g. zone1.r_lg_ohm=1.5, reach=0.85); "
                         "repeatable")
@@ -379,6 +424,94 @@ class _Totals(ProtectedLine):
     l0_h = property(lambda self: self._totals[3])
 
 
+def _deg(x: float) -> str:
+    return f"{round(x, 2) + 0.0:.2f}"  # + 0.0: no "-0.00" for an angle that is zero to rounding
+
+
+def _ohm(z: complex) -> str:
+    return f"{z.real:.6g}{'+' if z.imag >= 0 else '-'}j{abs(z.imag):.6g}"
+
+
+def _zone_rules(args: argparse.Namespace, line: ProtectedLine, v_nominal: float, s_nominal: float,
+                overrides: Mapping[str, Any]) -> tuple[dict[str, float], list[str]]:
+    """The zone shapes by iq_relay.zone_rules from the source options, and the header lines that state them
+    (without a source: none, and a line saying the shapes are the lab line's unless --lab or --set gave them)."""
+    for a, va, b, vb in (("--source-z1", args.source_z1, "--source-z0", args.source_z0),
+                         ("--remote-z1", args.remote_z1, "--remote-z0", args.remote_z0)):
+        if (va is None) != (vb is None):
+            given, other = (a, b) if vb is None else (b, a)
+            raise SettingsFileError(f"{given} without {other}: give both of the source's sequence impedances")
+    if args.source_z1 is None:
+        for option, value in (("--remote-z1", args.remote_z1), ("--export-pu", args.export_pu),
+                              ("--rf-design", args.rf_design)):
+            if value is not None:
+                raise SettingsFileError(f"{option} is for the zone rules: it needs --source-z1 and --source-z0")
+        left = [f"{zone}.{name}" for zone in ("zone1", "zone2") for name in ZONE_SHAPES
+                if f"{zone}.{name}" not in overrides]
+        if args.lab or not left:
+            return {}, []
+        which = ("The quadrilateral's zone shapes (tilts, right and left blinders)"
+                 if len(left) == 2 * len(ZONE_SHAPES) else f"The zone shapes not set by --set ({', '.join(left)})")
+        return {}, [f"{which} are the lab line's (QUAD_ZONE1/QUAD_ZONE2 of iq_relay/core/_settings.py), not "
+                    "derived for this line: review them, or give --source-z1/--source-z0 (and --remote-z1/"
+                    "--remote-z0) to derive them by the same rules (iq_relay/zone_rules.py)."]
+    if args.export_pu is not None and args.remote_z1 is None:
+        raise SettingsFileError("--export-pu needs a remote source (--remote-z1 and --remote-z0): a radial line "
+                                "is set at no load")
+    zs1 = _complex(args.source_z1, "--source-z1", source=True)
+    zs0 = _complex(args.source_z0, "--source-z0", source=True)
+    zr1 = None if args.remote_z1 is None else _complex(args.remote_z1, "--remote-z1", source=True)
+    zr0 = None if args.remote_z0 is None else _complex(args.remote_z0, "--remote-z0", source=True)
+    export = 1.0 if args.export_pu is None else _number(args.export_pu, "--export-pu", *EXPORT_RANGE,
+                                                        "pu of --s-nominal-mva, into the line")
+    rf = RF_DESIGN_DEFAULT if args.rf_design is None else _number(
+        args.rf_design, "--rf-design", *RF_DESIGN_RANGE, "ohms per faulted phase", open_lo=True)
+    reach = overrides.get("zone1.reach", 0.8)  # zone 1 is set from faults at its reach
+    if isinstance(reach, bool) or not isinstance(reach, (int, float)):
+        reach = 0.8  # not a number: load_relays refuses it below, in the words it uses for every setting
+    elif not 0.0 < reach < 1.0:
+        raise SettingsFileError(f"--set zone1.reach={reach!r}: the zone rules set zone 1 from faults at its "
+                                "reach, which must lie on the line: (0, 1)")
+    from iq_relay.zone_rules import ZoneRuleError, zone_rules
+
+    w = 2.0 * math.pi * line.f_hz
+    try:
+        rules = zone_rules(complex(line.r1_ohm, w * line.l1_h), complex(line.r0_ohm, w * line.l0_h), zs1_ohm=zs1,
+                           zs0_ohm=zs0, zr1_ohm=zr1, zr0_ohm=zr0, export_pu=export, rf_design_ohm=rf,
+                           v_nominal_ll_v=v_nominal, s_nominal_va=s_nominal, zone1_point=float(reach))
+    except ZoneRuleError as exc:
+        flag = {"export_pu": "--export-pu", "zs1_ohm": "--source-z1", "zs0_ohm": "--source-z0",
+                "zr1_ohm": "--remote-z1", "zr0_ohm": "--remote-z0", "rf_design_ohm": "--rf-design"}.get(exc.parameter)
+        text = str(exc)
+        if flag is None:
+            raise SettingsFileError(f"the zone rules: {text}") from None
+        raise SettingsFileError(flag + text[len(exc.parameter):] if text.startswith(exc.parameter)
+                                else f"{flag}: {text}") from None
+    if zr1 is None or zr0 is None:
+        system = "no remote source (radial: set at no load, no infeed)"
+    else:
+        system = (f"remote source Zr1 = {_ohm(zr1)} Ω, Zr0 = {_ohm(zr0)} Ω, exporting {export:g} pu "
+                  f"({export * s_nominal / 1e6:.6g} MW) with the relay bus at nominal voltage and the remote EMF 1 pu")
+    default = " (the default, the lab's)" if args.rf_design is None else ""
+    header = [f"Zone shapes (tilts, right and left blinders): iq_relay/zone_rules.py, the rules above QUAD_ZONE1 "
+              f"in iq_relay/core/_settings.py, for source Zs1 = {_ohm(zs1)} Ω, Zs0 = {_ohm(zs0)} Ω at the relay "
+              f"bus, {system}; R_f,design = {rf:g} Ω{default}; steps {rules.angle_step_deg:g}°, right blinders "
+              f"{rules.right_step_ohm:g} Ω, left {rules.left_step_ohm:g} Ω (the lab's ohm steps scaled with |Z1|)."]
+    for name, where in (("zone1", "its reach"), ("zone2", "the remote bus")):
+        z = getattr(rules, name)
+        header.append(
+            f"{name}, faults at m = {z.rule_point:g} ({where}): LL loops (BC, BCG, ABCG) most negative "
+            f"arg(I_F/I_loop) {_deg(z.arg_ll_deg)}° -> tilt_deg {z.tilt_deg:g}, max R_f·|I_F/I_loop| "
+            f"{z.seen_ll_ohm:.4g} Ω (+20 %: {1.2 * z.seen_ll_ohm:.4g}) -> r_ll_ohm {z.r_ll_ohm:g}; LG loops (AG) "
+            f"{_deg(z.arg_lg_deg)}° -> tilt_lg_deg {z.tilt_lg_deg:g}, {z.seen_lg_ohm:.4g} Ω (+20 %: "
+            f"{1.2 * z.seen_lg_ohm:.4g}) -> r_lg_ohm {z.r_lg_ohm:g}; 20 % of X1 {z.left_ohm:.4g} Ω -> r_left_ohm "
+            f"{z.r_left_ohm:g}.")
+    capped = ", ".join(f"{name} {rule:g} -> {cap:g} Ω" for name, rule, cap in rules.capped)
+    header.append(f"Load encroachment: blinders inside 0.8·V²/S = {rules.load_limit_ohm:.4g} Ω; "
+                  + (f"CAPPED there: {capped}." if capped else "no blinder capped."))
+    return rules.values(), header
+
+
 def _without_notes(argv: Sequence[str]) -> list[str]:
     out, skip = [], False
     for arg in argv:
@@ -397,8 +530,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         line, v_nominal, s_nominal = _line_from(args)
         vt, ct = _ratio_text(args.vt, "--vt"), _ratio_text(args.ct, "--ct")
         overrides = dict(_override(t) for t in args.set)
+        zones, zone_header = _zone_rules(args, line, v_nominal, s_nominal, overrides)
         doc = derive(line, v_nominal_ll_v=v_nominal, s_nominal_va=s_nominal, vt_ratio=vt, ct_ratio=ct,
-                     overrides=overrides)
+                     overrides=overrides, zones=zones)
+        zone_source = ("zone reaches and delays QUAD_ZONE1/QUAD_ZONE2, zone shapes as below" if zones else
+                       "zones QUAD_ZONE1/QUAD_ZONE2 and their reasons")
         header = [*args.note,
                   "Derived by: scripts/settings " + " ".join(_without_notes(sys.argv[1:] if argv is None else argv)),
                   f"Line: Z1 = {line.r1_ohm:.6g}+j{2 * math.pi * line.f_hz * line.l1_h:.6g} Ω, "
@@ -406,8 +542,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"{line.length_km:g} km, {line.f_hz:g} Hz; nominal {v_nominal / 1e3:g} kV, {s_nominal / 1e6:g} MVA.",
                   "Rules: iq_relay/core/_settings.py (TD21Settings.from_line: pickups 5 % of nominal peak voltage "
                   "and 10 % of nominal peak current, E_th 10 % of nominal peak voltage for half a cycle; "
-                  "QuadSettings.from_line: I_min 10 % of nominal current, zones QUAD_ZONE1/QUAD_ZONE2 and their "
-                  "reasons), then the --set overrides above.",
+                  f"QuadSettings.from_line: I_min 10 % of nominal current, {zone_source}), then the --set "
+                  "overrides above.",
+                  *zone_header,
                   "Values are primary; vt_ratio/ct_ratio (primary/secondary) other than 1 set the relays in "
                   "secondary values (iq_relay/settings_file.py)."]
         text = dump(doc, header)
