@@ -234,3 +234,100 @@ def test_closed_forms_default_to_the_relays_default_reach_and_restraint():
             expected_op = abs(sol.delta_v_s - TD21.reach * zl * sol.delta_i_s)
             assert float(sol.psi_op) == pytest.approx(expected_op, rel=1e-9)
         assert float(nodal.psi_op) == pytest.approx(float(closed.psi_op), rel=1e-9)
+
+
+def test_zone_polygon_refuses_a_directional_span_above_180_degrees():
+    # A span above 180° is not convex: zone_polygon (plots, distances to the boundary) must refuse it rather
+    # than draw a wrong quadrilateral. Catches a span computed as dir_max + dir_min (−90 … 100: 10°, drawn).
+    z1 = QUAD.z1_ohm
+    for lo, hi in ((-90.0, 100.0), (-20.0, 170.0)):
+        with pytest.raises(ValueError, match="180"):
+            zone_polygon(dataclasses.replace(QUAD.zone1, dir_min_deg=lo, dir_max_deg=hi), z1, True)
+    zone_polygon(dataclasses.replace(QUAD.zone1, dir_min_deg=-60.0, dir_max_deg=120.0), z1, True)  # exactly 180°
+
+
+_A = cmath.exp(2j * math.pi / 3)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_phase_selection_releases_the_ground_loop_of_the_i2_over_i0_sector(seed):
+    # Phase currents built from their sequence components (Fortescue: I_a = I0 + I1 + I2,
+    # I_b = I0 + a² I1 + a I2, I_c = I0 + a I1 + a² I2) with ∠(I2/I0) = θ: the selection releases A for
+    # |θ| < 60°, B for −180° < θ < −60°, C for 60° < θ < 180° (sectors around 0°, −120°, +120°), whatever
+    # the phase of I0 and the positive sequence; and nothing below the residual ratio. Catches a wrong
+    # imaginary part of I2·conj(I0), a swapped sector, or a residual test on the wrong side.
+    from iq_relay.core._quad import _released_ground_loop
+
+    rng = np.random.default_rng(seed)
+    for theta in np.arange(-175.0, 180.0, 5.0):
+        if abs(abs(theta) - 60.0) < 1.0:
+            continue  # the sector boundaries themselves
+        i0 = rng.uniform(200.0, 3000.0) * cmath.exp(1j * rng.uniform(-math.pi, math.pi))
+        i1 = rng.uniform(0.0, 3.0) * abs(i0) * cmath.exp(1j * rng.uniform(-math.pi, math.pi))
+        i2 = rng.uniform(0.3, 2.0) * abs(i0) * cmath.exp(1j * math.radians(theta)) * i0 / abs(i0)
+        i_ph = np.array([i0 + i1 + i2, i0 + _A**2 * i1 + _A * i2, i0 + _A * i1 + _A**2 * i2])
+        expected = 0 if abs(theta) < 60.0 else (1 if theta < 0.0 else 2)
+        assert _released_ground_loop(i_ph, 0.1) == expected, theta
+        # The same currents with a residual below the ratio (|3I0| / max |I_phase|) release no ground loop.
+        ratio = abs(3 * i0) / np.abs(i_ph).max()
+        assert _released_ground_loop(i_ph, ratio * 0.99) == expected
+        if ratio * 1.01 < 1.0:
+            assert _released_ground_loop(i_ph, ratio * 1.01) == -1
+
+
+@pytest.mark.parametrize("healthy", [0, 1, 2], ids=["BCG", "CAG", "ABG"])
+def test_an_llg_faults_ground_loop_stays_out_while_the_opposite_phase_to_phase_loop_is_inside(healthy):
+    # An LLG fault selects the ground loop of its healthy phase h (∠(I2/I0) in h's sector) and that loop can
+    # look inside zone 1; the phase-to-phase loop of the two faulted phases (the one opposite h) measures the
+    # fault, and while it is inside the ground loop is not released. Built so that h's ground loop and the
+    # opposite loop are inside and the loop from h to the next phase is far outside: catches the opposite
+    # loop's index off by one (the selection would then release h's ground loop).
+    from iq_relay.core._quad import _released_ground_loop
+
+    n = 8 * QUAD.samples_per_cycle
+    t = np.arange(n) / FS
+    p, q = (healthy + 1) % 3, (healthy + 2) % 3
+    i0 = 1500.0 * cmath.exp(-1.4j)
+    i2 = i0 * _A ** (-healthy) * 1.1  # ∠(I2a/I0) = 0°, −120°, +120° for h = A, B, C
+    i1 = 5000.0 * cmath.exp(-1.2j)
+    i_ph = np.array([i0 + i1 + i2, i0 + _A**2 * i1 + _A * i2, i0 + _A * i1 + _A**2 * i2])
+    assert _released_ground_loop(i_ph, QUAD.residual_ratio) == healthy
+    z_in, z_out = 0.4 * QUAD.z1_ohm, 300.0 * cmath.exp(0.5j)
+    v_ph = np.zeros(3, complex)
+    v_ph[healthy] = z_in * (i_ph[healthy] + QUAD.k0 * i_ph.sum())
+    v_ph[p] = v_ph[healthy] - z_out * (i_ph[healthy] - i_ph[p])
+    v_ph[q] = v_ph[p] - z_in * (i_ph[p] - i_ph[q])
+    v = np.real(v_ph[None, :] * np.exp(1j * W * t)[:, None])
+    i = np.real(i_ph[None, :] * np.exp(1j * W * t)[:, None])
+    out, _ = quad_step(QUAD, quad_initial_state(QUAD), v, i)
+    z = out.apparent_impedance[-1]
+    opposite, next_loop = 3 + p, 3 + healthy
+    assert z[healthy] == pytest.approx(z_in, rel=2e-3) and z[opposite] == pytest.approx(z_in, rel=2e-3)
+    assert z[next_loop] == pytest.approx(z_out, rel=2e-3)
+    assert zone_contains(QUAD.zone1, QUAD.z1_ohm, np.array([z[healthy]]), True)[0]  # inside, were it released
+    pickup = out.pickup["zone1"][-1]
+    assert pickup[opposite] and not pickup[next_loop]
+    assert not pickup[healthy]
+    assert not pickup[[g for g in range(3) if g != healthy]].any()  # not selected at all
+
+
+@pytest.mark.parametrize("phase", [0, 1, 2])
+def test_a_ground_loop_beyond_zone_1_but_within_zone_2_picks_up_in_zone_2_only(phase):
+    # An LG fault at the remote bus (m = 1.0: beyond zone 1's 0.8, within zone 2's 1.2), the selected ground
+    # loop measuring Z1: zone 2 picks up, zone 1 does not. Catches a ground loop tested against the other
+    # zone's quadrilateral.
+    n = 8 * QUAD.samples_per_cycle
+    t = np.arange(n) / FS
+    i0 = 1200.0 * cmath.exp(-1.3j)
+    i2 = i0 * _A ** (-phase)  # ∠(I2a/I0) in the faulted phase's sector
+    i1 = i2 + 300.0 * cmath.exp(-0.2j) * _A ** (-phase)  # the fault's share plus a load current
+    i_ph = np.array([i0 + i1 + i2, i0 + _A**2 * i1 + _A * i2, i0 + _A * i1 + _A**2 * i2])
+    v_nom = 220e3 / math.sqrt(3) * math.sqrt(2)
+    v_ph = v_nom * np.array([1.0, _A**2, _A])
+    v_ph[phase] = 1.0 * QUAD.z1_ohm * (i_ph[phase] + QUAD.k0 * i_ph.sum())
+    v = np.real(v_ph[None, :] * np.exp(1j * W * t)[:, None])
+    i = np.real(i_ph[None, :] * np.exp(1j * W * t)[:, None])
+    out, _ = quad_step(QUAD, quad_initial_state(QUAD), v, i)
+    assert out.apparent_impedance[-1, phase] == pytest.approx(QUAD.z1_ohm, rel=2e-3)
+    assert out.pickup["zone2"][-1, phase] and not out.pickup["zone1"][-1, phase]
+    assert not out.pickup["zone1"][-1, :3].any() and out.pickup["zone2"][-1, :3].tolist().count(True) == 1
