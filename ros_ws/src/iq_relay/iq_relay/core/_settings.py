@@ -283,7 +283,7 @@ class ZoneSettings:
 #   ground loop takes part only in an LG fault (a balanced or a phase-to-
 #   phase fault has no residual current, an internal LLG fault has its
 #   phase-to-phase loop inside), so their own faults are AG alone: zone 1
-#   −11.84° → 12°, zone 2 −14.99° → 15.5°, a reactance line of their own
+#   −11.86° → 12°, zone 2 −15.02° → 15.5° (at R_f → 0), a reactance line of their own
 #   (tilt_lg_deg). Without the selection their faults would include both
 #   ground loops of a resistive BCG, whose compensated loop current leads its
 #   fault current by up to 37.21°, and ABCG (−17.19°): at 37.5° the AG
