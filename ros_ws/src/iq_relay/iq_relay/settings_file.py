@@ -264,8 +264,7 @@ def derive(line: ProtectedLine, *, v_nominal_ll_v: float, s_nominal_va: float, v
         defaults = default_values(kind)
         flat = {name: type(defaults[name])(_get(made[kind], name)) for name in defaults}
         flat.update(extra)
-        if kind == "quad":
-            flat.update({k: type(defaults[k])(v) for k, v in zones.items()})
+        flat.update({k: type(defaults[k])(v) for k, v in zones.items() if k in defaults})  # the zone shapes
         flat.update({k: v for k, v in overrides.items() if k in defaults})
         params: dict[str, Any] = {"kind": kind, "vt_ratio": float(vt_ratio), "ct_ratio": float(ct_ratio)}
         for name, value in flat.items():
