@@ -77,3 +77,56 @@ def test_the_allowlist_is_per_relay() -> None:
     other = replace(SUB, relay_id="td21_time", gocb_ref="IQRELAYtd21_time/LLN0$GO$gcbTrip", app_id=0x0102)
     listener = GooseTripListener([other])
     assert "not an accepted" in listener.receive(_msg(ZONE1_TRIP), NOW).reason
+
+
+# --- the relay's side: GooseState (iq_relay.goose_out) and the whole chain over the codec ----------------------
+
+def _state():
+    from iq_common.iec61850.goose import RetransmitSchedule
+    from iq_relay.goose_out import GooseState
+
+    return GooseState(("quad.zone1", "quad.zone2"), RetransmitSchedule(first_ms=2.0, heartbeat_ms=1000.0))
+
+
+def test_a_change_is_sent_at_once_with_a_new_st_num_then_repeated_at_growing_intervals() -> None:
+    state = _state()
+    first = state.first(NOW)
+    assert (first.st_num, first.sq_num, first.values) == (1, 0, (False,) * 8 + (1,))
+    trip = state.set_trip("quad.zone1", True, ["AB"], NOW + 10**6)
+    assert (trip.st_num, trip.sq_num, trip.t_ns) == (2, 0, NOW + 10**6)
+    assert trip.values == (True, True, True, False) + (False,) * 4 + (1,) and trip.tal_ms == 4.0
+    assert state.set_trip("quad.zone1", True, ["AB"], NOW + 2 * 10**6) is None  # no change, nothing new
+    sent, t = [], NOW + 10**6
+    while len(sent) < 12:
+        t += 100_000  # a 0.1 ms timer
+        repeat = state.repeat_if_due(t)
+        if repeat is not None:
+            sent.append((t, repeat))
+    gaps_ms = [round((b[0] - a[0]) / 1e6, 1) for a, b in zip([(NOW + 10**6, trip)] + sent, sent)]
+    assert gaps_ms == [2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0, 256.0, 512.0, 1000.0, 1000.0, 1000.0]
+    assert [r.sq_num for _, r in sent] == list(range(1, 13)) and {r.st_num for _, r in sent} == {2}
+    assert [r.tal_ms for _, r in sent][:3] == [8.0, 16.0, 32.0] and sent[-1][1].tal_ms == 2000.0
+    reset = state.set_trip("quad.zone1", False, [], t)
+    assert (reset.st_num, reset.sq_num, reset.values[:4]) == (3, 0, (False,) * 4)
+    assert state.set_health(2, t).st_num == 4 and state.set_health(2, t) is None
+    with pytest.raises(KeyError):
+        state.set_trip("td21.zone1", True, ["AG"], t)
+
+
+def test_a_trip_goes_from_the_relays_state_over_the_wire_format_to_the_breaker() -> None:
+    from iq_common.iec61850.goose import GooseConfig, GooseEncoder, decode_goose
+    from iq_common.iec61850.trip_blocks import trip_block
+
+    block = trip_block("quad", ("quad.zone1", "quad.zone2"), 1)
+    sub = GooseSubscription(block.relay_id, block.gocb_ref, block.app_id, block.dat_set, block.entries)
+    enc = GooseEncoder(GooseConfig(gocb_ref=block.gocb_ref, dat_set=block.dat_set, src_mac="02:00:00:00:00:02",
+                                   go_id=block.go_id, app_id=block.app_id))
+    listener = GooseTripListener([sub])
+    state = _state()
+    for send, expect in ((state.first(NOW), False), (state.set_trip("quad.zone1", True, ["CG"], NOW + 10**6), True)):
+        msg = decode_goose(enc.encode(send.st_num, send.sq_num, send.t_ns, send.tal_ms, list(send.values)))
+        assert listener.receive(msg, send.t_ns + 300_000).trip is expect
+    test_state = _state()
+    send = test_state.set_trip("quad.zone1", True, ["CG"], NOW)
+    msg = decode_goose(enc.encode(send.st_num + 10, 0, send.t_ns, send.tal_ms, list(send.values), test=True))
+    assert not listener.receive(msg, NOW).trip
