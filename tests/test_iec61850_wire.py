@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from iq_common.errors import LabError
 from iq_common.iec61850 import sv
@@ -182,6 +184,31 @@ def test_packets_of_a_non_ethernet_interface_are_skipped_with_one_warning(tmp_pa
     messages: list[str] = []
     assert list(read_frames(tmp_path / "sll.pcapng", on_warning=messages.append)) == [(5000, b"abc", "if1")]
     assert len(messages) == 1 and "link type 113" in messages[0]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0, 1.0, exclude_max=True), st.integers(1, 255)), min_size=1, max_size=5),
+       st.floats(0.0, 1.0))
+def test_a_damaged_capture_reads_to_an_end_with_capture_errors_only(tmp_path_factory: pytest.TempPathFactory,
+                                                                    flips: list[tuple[float, int]], keep: float) -> None:
+    # Bytes flipped anywhere (block types, lengths, options, the byte-order magic) and the file cut: reading
+    # ends, never yields more frames than were written, and fails, if at all, as a CaptureError.
+    path = tmp_path_factory.mktemp("damaged") / "d.pcapng"
+    frames = _frames(6)
+    with PcapngWriter(path) as writer:
+        for k, f in enumerate(frames):
+            writer.write(f, T0_NS + k, f"eth{k % 2}")
+    data = bytearray(path.read_bytes())
+    for where, mask in flips:
+        data[int(where * len(data))] ^= mask
+    path.write_bytes(bytes(data[:max(4, int(keep * len(data)))]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CaptureTruncatedWarning)
+        try:
+            got = list(read_frames(path))
+        except CaptureError:
+            return
+    assert len(got) <= len(frames)
 
 
 WRITER = """

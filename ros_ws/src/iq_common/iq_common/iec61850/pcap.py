@@ -54,8 +54,8 @@ class CaptureError(LabError, ValueError):
     """A file that is not a readable pcapng or pcap capture, or a writer used wrongly."""
 
 
-class CaptureTruncatedWarning(UserWarning):
-    """A capture ends in a partial or damaged block: the frames before it were read."""
+class CaptureTruncatedWarning(LabError, UserWarning):
+    """A capture ends in a partial or damaged block: the frames before it were read (a warning category)."""
 
 
 class CapturedFrame(NamedTuple):

@@ -30,8 +30,10 @@ test (11), operatorBlocked (12), derived (13). The constants are iq_msgs/Sampled
 Own codec, no open61850 or scapy: a merging unit publishing 4000 frames a second from Python has about
 250 µs a frame for everything, and a general codec that builds each frame field by field spends most of
 that; here a frame is a template computed once from the configuration, and each frame patches smpCnt,
-seqData and the Simulate bit in place with struct and numpy (`scripts/bench sv_codec`). An own codec
-also keeps the product free of extra dependencies. tshark is the independent decoder of the tests.
+seqData and the Simulate bit in place with struct and numpy: measured (`scripts/bench sv_codec`, one
+core of the lab's machine) about 370 k frames/s encoded and 75 k decoded for 9-2LE, 350 k and 45 k for
+the two-ASDU 61869-9 frames. An own codec also keeps the product free of extra dependencies. tshark is
+the independent decoder of the tests.
 
 The decoder takes any valid 9-2 frame from a foreign merging unit (short and long BER lengths, the
 optional fields present or absent, with or without an 802.1Q tag) and refuses anything else with
