@@ -40,13 +40,19 @@ def test_a_valid_zone1_trip_opens_and_a_zone2_or_no_trip_does_not() -> None:
     (dict(dat_set="IQRELAYquad/LLN0$dsOther"), "data set", "not the configured"),
     (dict(conf_rev=2), "data set", "confRev 2"),
     (dict(test=True), "test", "test (simulation) flag"),
-    (dict(t_ns=NOW - 5_000_000), "expired", "ran out: the state is 5.0 ms old"),
+    (dict(t_ns=NOW - 105_000_000), "expired", "ran out: the state is 105.0 ms old"),
     (dict(tal_ms=0), "expired", "timeAllowedToLive 0 ms"),
 ], ids=["gocbRef", "appID", "dataset", "confRev", "test", "stale", "no-TAL"])
 def test_an_invalid_trip_message_is_ignored_with_its_reason(change, kind, says) -> None:
     listener = GooseTripListener([SUB])
     v = listener.receive(_msg(ZONE1_TRIP, **change), NOW)
     assert not v.trip and says in v.reason and listener.ignored == {kind: 1}
+
+
+def test_a_repeat_long_after_its_states_change_is_alive() -> None:
+    # t is the time of the change: the heartbeat repeats a state minutes later, with a fresh TAL.
+    listener = GooseTripListener([SUB])
+    assert listener.receive(_msg(ZONE1_TRIP, st_num=3, sq_num=40, t_ns=NOW - 60 * 10**9, tal_ms=2000), NOW).trip
 
 
 def test_a_data_set_with_other_entries_is_never_read() -> None:

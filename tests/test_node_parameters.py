@@ -43,11 +43,14 @@ CLASSES = _classes()
 IDS = [cls.__name__ for _, cls, _ in CLASSES]
 
 
-def test_the_launchers_table_names_the_five_node_modules() -> None:
+def test_the_launchers_table_names_every_node_module() -> None:
     assert set(NODE_CLASSES) == {"grid_sim.node", "iq_relay.nodes.replay", "iq_relay.nodes.relay",
-                                 "iq_relay.nodes.logger", "iq_relay.nodes.recorder"}
+                                 "iq_relay.nodes.logger", "iq_relay.nodes.recorder", "grid_sim.sv_publisher",
+                                 "iq_relay.nodes.sv_subscriber", "iq_relay.nodes.goose_publisher",
+                                 "iq_relay.nodes.pcap_recorder"}
     assert {cls.__name__ for _, cls, _ in CLASSES} == {"GridSimNode", "ReplayNode", "TD21RelayNode", "QuadRelayNode",
-                                                        "ComparisonLogger", "McapRecorder"}
+                                                        "ComparisonLogger", "McapRecorder", "SvPublisherNode",
+                                                        "SvSubscriberNode", "GoosePublisherNode", "PcapRecorderNode"}
 
 
 @pytest.mark.parametrize("module, cls, default_name", CLASSES, ids=IDS)

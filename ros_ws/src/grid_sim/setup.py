@@ -19,6 +19,7 @@ setup(
             "grid_sim = grid_sim.node:main",
             "simulate = grid_sim.simulate:main",
             "sv_smoke_publisher = grid_sim.sv_smoke:main",
+            "sv_publisher = grid_sim.sv_publisher:main",
         ],
     },
 )

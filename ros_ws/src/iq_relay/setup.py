@@ -26,6 +26,9 @@ setup(
             "comtrade = iq_relay.comtrade.__main__:main",
             "settings = iq_relay.settings_file:main",
             "sv_monitor = iq_relay.sv_monitor:main",
+            "sv_subscriber = iq_relay.nodes.sv_subscriber:main",
+            "goose_publisher = iq_relay.nodes.goose_publisher:main",
+            "pcap_recorder = iq_relay.nodes.pcap_recorder:main",
         ],
     },
 )

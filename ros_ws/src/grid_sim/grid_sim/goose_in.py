@@ -8,23 +8,26 @@ these hold, and otherwise it is ignored with its reason (counted, and said once 
 - it is of a subscribed control block (gocbRef and APPID both match) with the configured data set, confRev
   and number of entries (a data set not configured is never read: its entries could mean anything);
 - its test (simulation) flag is clear: a test message never reaches a live breaker (IEC 61850-7-4 Beh);
-- it is alive: its timeAllowedToLive has not run out since the state's time `t` (a message held back or
-  replayed later than its TAL is stale);
+- it is alive: the first message of a state (sqNum 0) arrives within its timeAllowedToLive of the state's
+  time `t`, give or take the clocks' skew (one held back or replayed later is stale; a repeat is later
+  than `t` by design), and a TAL of 0 is never alive;
 - its stNum is new (greater than the last accepted one, modulo the wrap) or it repeats the last state
   (same stNum, greater sqNum); an older stNum, or the same stNum and sqNum again, is a duplicate or a
   message out of order;
 - and an accepted element's `general` entry is TRUE.
 
-No ROS import: the grid_sim node, the tests and the process-bus replay use it.
+No ROS import: the grid_sim node and the tests use it; `GooseInput` reads it from a raw link.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import threading
+from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["GooseSubscription", "GooseVerdict", "GooseTripListener"]
+__all__ = ["GooseSubscription", "GooseVerdict", "GooseTripListener", "GooseInput"]
 
 _ST_NUM_HALF = 2**31  # stNum INT32U: "newer" is ahead by less than half the range
 
@@ -57,6 +60,10 @@ class _Last:
 class GooseTripListener:
     subscriptions: Sequence[GooseSubscription]
     trip_elements: Sequence[str] = ("td21.zone1", "quad.zone1")
+    # How far the publisher's clock may be from this one (t is on the publisher's): the lab's nodes share the
+    # plant's /clock, which a node hears up to a few batches late on a loaded machine (36 ms measured with
+    # ten processes on two cores); a replayed or held-back message is older by seconds.
+    clock_skew_ms: float = 100.0
     ignored: dict[str, int] = field(default_factory=dict)  # reason kind -> count
 
     def __post_init__(self) -> None:
@@ -81,7 +88,9 @@ class GooseTripListener:
                                 f"not the configured {sub.dat_set!r} confRev {sub.conf_rev} with {len(sub.entries)}")
         if msg.test:
             return self._ignore("test", sub.relay_id, "test (simulation) flag set: not for a live breaker")
-        if msg.tal_ms <= 0 or now_ns - msg.t_ns > msg.tal_ms * 1e6:
+        # t is the time of the state's change: a repeat (sqNum > 0) is later than it by design; the first
+        # message of a state (sqNum 0) must arrive within its TAL of it, else it was held back or replayed.
+        if msg.tal_ms <= 0 or (msg.sq_num == 0 and now_ns - msg.t_ns > (msg.tal_ms + self.clock_skew_ms) * 1e6):
             age_ms = (now_ns - msg.t_ns) / 1e6
             return self._ignore("expired", sub.relay_id,
                                 f"timeAllowedToLive {msg.tal_ms:g} ms ran out: the state is {age_ms:.1f} ms old")
@@ -97,3 +106,63 @@ class GooseTripListener:
         values = dict(zip(sub.entries, msg.values))
         operated = tuple(e for e in self.trip_elements if values.get(f"{e}.general") is True)
         return GooseVerdict(bool(operated), sub.relay_id, "", operated)
+
+
+class GooseInput:
+    """GOOSE from a network interface into a listener, on a thread of its own; the node takes the trips.
+
+    `now_ns()` is the breaker's clock (the simulation's time of the next sample): TAL is judged on it, the
+    clock the relays' `t` is on. A frame that does not decode is counted and said once, like every reason
+    a message is ignored for; the node reads `take_trips()` on its own thread.
+    """
+
+    def __init__(self, interface: str, listener: GooseTripListener, now_ns: Callable[[], int], log: Any) -> None:
+        from iq_common.iec61850.link import RawLink  # a raw socket: only where GOOSE is switched on
+
+        self.listener = listener
+        self._now_ns = now_ns
+        self._log = log
+        self._trips: deque[str] = deque()
+        self._said: set[str] = set()
+        self.malformed = 0
+        self.received = 0
+        self.link = RawLink(interface, ethertypes=(0x88B8,))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="goose_receive", daemon=True)
+        self._thread.start()
+
+    def _say(self, kind: str, text: str) -> None:
+        if kind not in self._said:
+            self._said.add(kind)
+            self._log.warning(f"GOOSE ignored ({kind}): {text}")
+
+    def _run(self) -> None:
+        from iq_common.iec61850.goose import GooseDecodeError, decode_goose
+
+        while not self._stop.is_set():
+            got = self.link.recv(0.01)
+            if got is None:
+                continue
+            self.received += 1
+            try:
+                msg = decode_goose(got[1])
+            except GooseDecodeError as exc:
+                self.malformed += 1
+                self._say("malformed", str(exc))
+                continue
+            verdict = self.listener.receive(msg, self._now_ns())
+            if verdict.reason:
+                self._say(verdict.reason.split(" ")[0], verdict.reason)
+            elif verdict.trip:
+                self._trips.append(verdict.relay_id)
+
+    def take_trips(self) -> list[str]:
+        out = []
+        while self._trips:
+            out.append(self._trips.popleft())
+        return out
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        self.link.close()

@@ -36,6 +36,8 @@ from iq_common.params import ParamSpec, declare
 from iq_common.runtime import run_nodes
 from iq_common.simclock import ClockPublisher, wall_timer
 from iq_common.timebase import epoch_now_ns, sample_stamp_ns, split_ns
+from iq_common.iec61850.trip_blocks import parse_blocks
+from grid_sim.goose_in import GooseInput, GooseSubscription, GooseTripListener
 from iq_msgs.msg import FaultEvent, SampledValues, StreamProgress, Trip
 
 __all__ = ["GridSimNode", "check_lockstep_breaker", "main"]
@@ -69,6 +71,10 @@ _PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("run_id", "", "this run's identity in every message; trips and progress of other runs are ignored "
                             "(empty: take every run's)"),
     ParamSpec("epoch_ns", 0, "time of sample 0, ns since the Unix epoch (0: now, rounded to the second)", (0, 2**62)),
+    ParamSpec("goose_interface", "", "IEC 61850 GOOSE trips on this interface open the breaker too (empty: off; "
+                                     "trip_relays and trip_elements apply to them as to ROS trips)", read_only=True),
+    ParamSpec("goose_blocks", [""], "the relays' GOOSE control blocks, RELAY_ID:ELEMENT,ELEMENT in the run's order "
+                                    "(iq_common.iec61850.trip_blocks)", read_only=True),
 )
 
 
@@ -125,6 +131,13 @@ class GridSimNode(Node):
         if p["closed_loop"]:
             self.create_subscription(Trip, topics.TRIPS, self._on_trip, topics.EVENTS_QOS)
         self._publish_event(FaultEvent.EVENT_CASE_START, 0)
+        self._goose: GooseInput | None = None
+        if p["goose_interface"]:
+            blocks = [b for b in parse_blocks(p["goose_blocks"]) if b.relay_id in self._accepted_relays]
+            subs = [GooseSubscription(b.relay_id, b.gocb_ref, b.app_id, b.dat_set, b.entries) for b in blocks]
+            self._goose = GooseInput(str(p["goose_interface"]), GooseTripListener(subs, tuple(p["trip_elements"])),
+                                     lambda: sample_stamp_ns(self.epoch_ns, self._sim.next_sample, self._fs),
+                                     self.get_logger())
         self._tick_period_s = self._batch / self._fs if p["pacing"] == "realtime" else 0.001
         # On the wall clock: pacing is wall time (and ROS time, under use_sim_time, waits for this node's /clock).
         self._timer = wall_timer(self, self._tick_period_s, self._tick)
@@ -133,6 +146,9 @@ class GridSimNode(Node):
     def _tick(self) -> None:
         if self._finished_at is not None:
             return
+        if self._goose is not None:
+            for relay_id in self._goose.take_trips():
+                self._act_on_trip(relay_id, self._sim.next_sample)
         if self.pacer.started_ns is None:
             if not self.pacer.ready(self._sv_pub.get_subscription_count()):
                 self.clock_pub.repeat()
@@ -194,15 +210,20 @@ class GridSimNode(Node):
             self.get_logger().warning(f"trip from {msg.relay_id!r} {msg.element!r} not accepted by the breaker "
                                       f"(accepted relays: {sorted(self._accepted_relays)})")
             return
+        self._act_on_trip(msg.relay_id, int(msg.sample) if self._p["pacing"] == "max" else self._sim.next_sample)
+
+    def _act_on_trip(self, relay_id: str, at: int) -> None:
+        """Open the breaker for a trip of relay_id decided at sample `at` (the breaker time runs from there)."""
+        if self._trip_commanded:
+            return
         now = self._sim.next_sample
-        at = int(msg.sample) if self._p["pacing"] == "max" else now
         if at + round(self.scenario.breaker_time_s * self._fs) < now:
             self.late_trips += 1
-            self.get_logger().error(f"trip at sample {msg.sample} arrived after its breaker instant was simulated "
+            self.get_logger().error(f"trip at sample {at} arrived after its breaker instant was simulated "
                                     f"(now {now}); acting at once")
         self._sim.trip(at_sample=max(at, 0))
         self._trip_commanded = True
-        self._publish_event(FaultEvent.EVENT_TRIP_COMMAND, at, relay_id=msg.relay_id)
+        self._publish_event(FaultEvent.EVENT_TRIP_COMMAND, at, relay_id=relay_id)
 
     def _publish_event(self, event: int, sample: int, *, poles: str = "", relay_id: str = "",
                        stamp_ns: int | None = None) -> None:
@@ -228,6 +249,8 @@ class GridSimNode(Node):
         return lateness_stats(self.departures, self.pacer)
 
     def finish(self) -> None:
+        if self._goose is not None:
+            self._goose.close()
         self.get_logger().info(f"published {self._sent_batches} batches ({self._sim.next_sample} samples)"
                                + (f", {self.late_trips} late trips" if self.late_trips else ""))
         if self._p["pacing"] == "realtime":

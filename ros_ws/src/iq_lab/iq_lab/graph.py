@@ -12,6 +12,7 @@ this process on one executor. Ctrl-C stops everything cleanly (exit 130).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from collections.abc import Sequence
@@ -27,7 +28,13 @@ __all__ = ["default_graph", "build_parser", "check_scenario_args", "main"]
 WINDOW_BATCHES = 20  # grid_sim's default window_batches: max pacing keeps at most this many batches in flight
 
 
+# The process bus: the IED's stream is its own topic (the relays are remapped to it), beside the plant's.
+IED_SAMPLED_VALUES = "/ied/bus1/sampled_values"
+PROCESS_BUS_SV_ID = "IQLAB_MU01"
+
+
 def default_graph(args: argparse.Namespace, out_dir: Path, relays: Sequence[Relay] = DEFAULT_RELAYS) -> list[NodeSpec]:
+    process_bus = getattr(args, "process_bus", None)
     source = NodeSpec("grid_sim", "grid_sim.node", params=dict(
         source=args.source, fault_type=args.fault, m_f=args.mf, r_f_ohm=args.rf, inception_deg=args.inception,
         gfm_frt=args.gfm_frt == "on",
@@ -35,7 +42,50 @@ def default_graph(args: argparse.Namespace, out_dir: Path, relays: Sequence[Rela
         batch_size=args.batch_size, pacing=args.pacing, lockstep_consumers=consumers(args, relays),
         closed_loop=args.closed_loop, breaker_time_s=args.breaker_time,
         trip_relays=[r.relay_id for r in relays]), ends_run=True)
-    return [source, *consumer_nodes(args, out_dir, relays)]
+    nodes = [source, *consumer_nodes(args, out_dir, relays)]
+    return process_bus_graph(args, nodes, relays) if process_bus else nodes
+
+
+def process_bus_graph(args: argparse.Namespace, nodes: list[NodeSpec], relays: Sequence[Relay]) -> list[NodeSpec]:
+    """The graph with IEC 61850 between the plant and the relays: grid_sim's stream leaves as SV frames
+    (sv_publisher) on args.process_bus and comes back to the relays through sv_subscriber on a topic of
+    their own; their trips leave as GOOSE (goose_publisher) and the breaker takes them from the wire only.
+    The logger and the recorder are as they are. Both ends share the run's epoch, so the IED's sample
+    counter is the plant's and the verdicts are judged on the same samples."""
+    from iq_common import topics
+    from iq_common.iec61850.trip_blocks import block_entry
+    from iq_common.timebase import epoch_now_ns
+    from iq_relay.kinds import relay_kind
+
+    iface = args.process_bus
+    epoch = epoch_now_ns()
+    blocks = [block_entry(r.relay_id, relay_kind(r.kind).elements) for r in relays]
+    remap = ((topics.SAMPLED_VALUES, IED_SAMPLED_VALUES),)
+    out = []
+    for n in nodes:
+        if n.module == "grid_sim.node":
+            # The breaker listens to the wire alone: ROS trips are not taken (closed_loop off), GOOSE are.
+            # Its stream's consumers are the merging unit and the recorder; the relays listen to the IED's
+            # stream, and the sv_subscriber announces ready only when all of them subscribe to it.
+            gating = [c for c in n.params["lockstep_consumers"] if c not in {r.relay_id for r in relays}]
+            n = dataclasses.replace(n, params={**n.params, "epoch_ns": epoch, "closed_loop": False,
+                                               "goose_interface": iface if args.closed_loop else "",
+                                               "goose_blocks": blocks,
+                                               "lockstep_consumers": gating + ["sv_publisher", "sv_subscriber"]})
+        elif n.module == "iq_relay.nodes.relay":
+            n = dataclasses.replace(n, remaps=remap)
+        out.append(n)
+    out += [NodeSpec("sv_publisher", "grid_sim.sv_publisher", params=dict(
+                interface=iface, profile=args.profile, sv_id=PROCESS_BUS_SV_ID)),
+            NodeSpec("sv_subscriber", "iq_relay.nodes.sv_subscriber", params=dict(
+                interface=iface, profile=args.profile, sv_id=PROCESS_BUS_SV_ID, epoch_ns=epoch,
+                batch_samples=args.batch_size, expect_subscribers=len(relays)), remaps=remap),
+            NodeSpec("goose_publisher", "iq_relay.nodes.goose_publisher", params=dict(
+                interface=iface, relays=blocks))]
+    if args.pcap:
+        out.append(NodeSpec("pcap_recorder", "iq_relay.nodes.pcap_recorder", params=dict(
+            interface=iface, path=str(Path(args.pcap).resolve()))))
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -65,6 +115,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--relays", type=Path, default=DEFAULT_RELAYS_FILE, metavar="FILE",
                    help="the relays and their settings (a ROS 2 parameters file; see scripts/settings)")
     p.add_argument("--out", default=None, help="output directory, new or empty (default: out/<time>_<case>)")
+    p.add_argument("--process-bus", nargs="?", const="lo", default=None, metavar="IFACE",
+                   help="IEC 61850 between the plant and the relays: SV frames out and in, GOOSE trips back to "
+                        "the breaker, on IFACE (default lo); realtime pacing, the profile's rate (needs root)")
+    p.add_argument("--profile", default="9-2LE", choices=("9-2LE", "61869-9"),
+                   help="with --process-bus: the SV profile (9-2LE: 80 samples a cycle; 61869-9: 4800 Hz, 2 ASDUs)")
+    p.add_argument("--pcap", default=None, metavar="FILE", help="with --process-bus: record the wire to pcapng")
     return p
 
 
@@ -80,6 +136,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"--rt-priority: {exc}")
         os.environ["IQ_LAB_RT_PRIORITY"] = str(args.rt_priority)
     try:
+        if args.process_bus:
+            set_process_bus_args(args, parser)
+        elif args.pcap:
+            raise ValueError("--pcap records the process bus: give --process-bus too")
         check_scenario_args(args)
         relays = load_relays(args.relays, args.sample_rate)  # every setting checked at the stream's rate
         out_dir = prepare_out_dir(args.out, f"{args.source}_{args.fault}_m{args.mf:g}_r{args.rf:g}")
@@ -88,6 +148,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_REFUSED
     return run_in_own_domain("run", out_dir, lambda: default_graph(args, out_dir.resolve(), relays),
                              args.single_process, args.report_cpu)
+
+
+def set_process_bus_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    """--process-bus: frames leave on the wall clock (realtime pacing) at the profile's rate, in 1 ms of
+    batches; an explicit other pacing or rate is refused (ValueError naming the option)."""
+    from iq_common.iec61850.sv import profile_rate_hz
+
+    rate = float(profile_rate_hz(args.profile, 50.0))
+    if args.pacing != parser.get_default("pacing") and args.pacing != "realtime":
+        raise ValueError("--process-bus runs on the wall clock: --pacing must be realtime")
+    if args.sample_rate not in (parser.get_default("sample_rate"), rate):
+        raise ValueError(f"--process-bus with profile {args.profile} samples at {rate:g} Hz, not {args.sample_rate:g}")
+    args.pacing, args.sample_rate = "realtime", rate
+    if args.batch_size == parser.get_default("batch_size"):
+        args.batch_size = 4  # 1 ms at 4000 Hz (0.83 ms at 4800 Hz)
 
 
 def check_scenario_args(args: argparse.Namespace) -> None:

@@ -40,9 +40,13 @@ class NodeSpec:
     params: dict[str, Any] = field(default_factory=dict)
     ends_run: bool = False  # the run is over when every such node has ended
     respawn: bool = False  # restarted by the supervisor if it dies during the run
+    remaps: tuple[tuple[str, str], ...] = ()  # topic remappings (from, to), e.g. the relays' stream on the process bus
+
+    def remap_args(self) -> list[str]:
+        return [a for old, new in self.remaps for a in ("-r", f"{old}:={new}")]
 
     def ros_args(self) -> list[str]:
-        out = ["--ros-args", "-r", f"__node:={self.name}"]
+        out = ["--ros-args", "-r", f"__node:={self.name}", *self.remap_args()]
         for key, value in self.params.items():
             out += ["-p", f"{key}:={_yaml(value)}"]
         return out
@@ -149,6 +153,12 @@ NODE_CLASSES: dict[str, NodeModule] = {m.module: m for m in (
     NodeModule("iq_relay.nodes.replay", "ReplayNode", "replay"),
     NodeModule("iq_relay.nodes.relay", "KINDS", ""),
     NodeModule("iq_relay.nodes.logger", "ComparisonLogger", LOGGER),
+    # The process bus (scripts/run --process-bus): the merging unit's frames out, the IED's in, its GOOSE out.
+    NodeModule("grid_sim.sv_publisher", "SvPublisherNode", "sv_publisher", starts_first=True),
+    NodeModule("iq_relay.nodes.sv_subscriber", "SvSubscriberNode", "sv_subscriber", starts_first=True),
+    NodeModule("iq_relay.nodes.goose_publisher", "GoosePublisherNode", "goose_publisher", starts_first=True),
+    NodeModule("iq_relay.nodes.pcap_recorder", "PcapRecorderNode", "pcap_recorder", starts_first=True,
+               protection_path=False),
     # The recorder's chunk compression would only preempt the protection path (source, relays, logger).
     NodeModule("iq_relay.nodes.recorder", "McapRecorder", RECORDER, starts_first=True, protection_path=False),
 )}
@@ -184,7 +194,8 @@ def _run_single_process(nodes: Sequence[NodeSpec]) -> int:
         _node_module(n)  # an unknown module: refused before rclpy starts
 
     def make() -> list[Any]:
-        return [_node_class(n)(node_name=n.name, parameter_overrides=[Parameter(k, value=v) for k, v in n.params.items()])
+        return [_node_class(n)(node_name=n.name, parameter_overrides=[Parameter(k, value=v) for k, v in n.params.items()],
+                               **({"cli_args": ["--ros-args", *n.remap_args()]} if n.remaps else {}))
                 for n in nodes]
 
     # The run ends when the source and the logger are done; the recorder and relays then stop.

@@ -40,14 +40,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from iq_common.iec61850.sv import from_counts
 from iq_relay.stream import SampleBatch
 
-__all__ = ["SvAssembler", "combine_quality", "counts_to_batch_arrays", "AssemblerStats", "PHASE_SCALE"]
+__all__ = ["SvAssembler", "combine_quality", "AssemblerStats"]
 
-# 9-2LE scaling (IEC 61850-9-2LE, the data set of 8 INT32): currents in 1 mA, voltages in 10 mV, primary.
-CURRENT_A_PER_COUNT = 1e-3
-VOLTAGE_V_PER_COUNT = 1e-2
-PHASE_SCALE = (CURRENT_A_PER_COUNT, VOLTAGE_V_PER_COUNT)
 _VALIDITY_MASK, _INVALID, _QUESTIONABLE, _TEST = 0b11, 0b01, 0b11, 1 << 11
 _BACKWARD_FRACTION = 0.25  # a step back by less than this share of the wrap is a late or repeated sample
 _SILENCE_FRACTION = 0.5  # a silence this long (of the wrap) makes the step modulo the rate ambiguous
@@ -62,12 +59,6 @@ def combine_quality(words: np.ndarray) -> int:
     worst = _INVALID if (validity == _INVALID).any() else (_QUESTIONABLE if (validity == _QUESTIONABLE).any() else 0)
     details = int(np.bitwise_or.reduce(w & ~np.uint32(_VALIDITY_MASK)))
     return details | worst
-
-
-def counts_to_batch_arrays(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 8) counts IA IB IC IN UA UB UC UN -> (v (n, 3) V, i (n, 3) A); the neutral channels are not used."""
-    x = np.asarray(values, dtype=np.float64)
-    return x[:, 4:7] * VOLTAGE_V_PER_COUNT, x[:, 0:3] * CURRENT_A_PER_COUNT
 
 
 @dataclass
@@ -166,7 +157,8 @@ class SvAssembler:
             counter = self._counter(cnt, now_ns)
             if counter is None:
                 continue
-            q = combine_quality(quality[j]) | (_TEST if simulation else 0)
+            words = quality[j]
+            q = (combine_quality(words) if words.any() else 0) | (_TEST if simulation else 0)
             o = self._open
             expected = o.first + o.n if o is not None else (self._last[0] + 1 if self._last is not None else counter)
             if counter != expected:
@@ -200,5 +192,5 @@ class SvAssembler:
         o = self._open
         assert o is not None
         self._open = None
-        v, i = counts_to_batch_arrays(np.stack(o.values))
+        v, i = from_counts(np.stack(o.values))  # 9-2LE scaling: 1 mA, 10 mV
         return SampleBatch(o.sv_id, o.conf_rev, o.first, self.rate, o.stamp_ns, o.quality, v, i, run_id=self.run_id)

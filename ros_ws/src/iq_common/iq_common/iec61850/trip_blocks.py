@@ -18,7 +18,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-__all__ = ["TripBlock", "trip_block", "data_set_entries", "HEALTH_OK", "HEALTH_WARNING", "HEALTH_ALARM",
+__all__ = ["TripBlock", "trip_block", "parse_blocks", "block_entry", "data_set_entries", "HEALTH_OK", "HEALTH_WARNING", "HEALTH_ALARM",
            "APP_ID_BASE"]
 
 HEALTH_OK, HEALTH_WARNING, HEALTH_ALARM = 1, 2, 3  # IEC 61850-7-3 ENS Health
@@ -57,3 +57,20 @@ def trip_block(relay_id: str, elements: Sequence[str], index: int) -> TripBlock:
     ld = f"IQ{relay_id}"
     return TripBlock(relay_id, f"{ld}/LLN0$GO$gcbTrip", f"{ld}/LLN0$dsTrip", relay_id, APP_ID_BASE + index,
                      tuple(elements))
+
+
+def block_entry(relay_id: str, elements: Sequence[str]) -> str:
+    """The `RELAY_ID:ELEMENT,ELEMENT` text of a relay's block, as the nodes' parameters take it."""
+    return f"{relay_id}:{','.join(elements)}"
+
+
+def parse_blocks(entries: Sequence[str]) -> list[TripBlock]:
+    """`RELAY_ID:ELEMENT,ELEMENT` entries, in the run's order -> their control blocks (ValueError naming a bad
+    entry). The relay side (goose_publisher) and the breaker (grid_sim) take the same list."""
+    blocks: list[TripBlock] = []
+    for entry in (e for e in entries if e):
+        relay_id, sep, elements = entry.partition(":")
+        if not sep or not elements:
+            raise ValueError(f"GOOSE block {entry!r}: give RELAY_ID:ELEMENT[,ELEMENT...]")
+        blocks.append(trip_block(relay_id, tuple(e for e in elements.split(",") if e), len(blocks)))
+    return blocks

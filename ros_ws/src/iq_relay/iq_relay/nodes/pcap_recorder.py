@@ -1,0 +1,72 @@
+"""pcap_recorder node: the process bus as it is on the wire (SV and GOOSE frames) into a pcapng file.
+
+Every SV (0x88BA) and GOOSE (0x88B8) frame the interface carries, with the kernel's receive timestamp, in
+an Enhanced Packet Block each (iq_common.iec61850.pcap.PcapngWriter: every block flushed as written, so a
+killed run leaves a readable file up to its last frame). The file is made with the first frame. Wireshark, tshark and `scripts/replay FILE.pcapng`
+read it. At the end: one JSON line with the frames written per EtherType.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+from collections import Counter
+from collections.abc import Sequence
+from typing import Any
+
+from rclpy.node import Node
+
+from iq_common.iec61850.link import ETHERTYPE_GOOSE, ETHERTYPE_SV, RawLink
+from iq_common.iec61850.pcap import PcapngWriter
+from iq_common.params import ParamSpec, declare
+from iq_common.runtime import run_nodes
+
+__all__ = ["PcapRecorderNode", "main"]
+
+_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("interface", "lo", "the interface to record", read_only=True),
+    ParamSpec("path", "process_bus.pcapng", "the pcapng file to write (replaced if it exists)", read_only=True),
+)
+
+
+class PcapRecorderNode(Node):
+    def __init__(self, node_name: str = "pcap_recorder", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        p = declare(self, _PARAMETERS)
+        self.interface = str(p["interface"])
+        self.link = RawLink(self.interface, ethertypes=(ETHERTYPE_SV, ETHERTYPE_GOOSE))
+        self.path = str(p["path"])
+        self.writer: PcapngWriter | None = None  # opened with the first frame
+        self.frames: Counter[str] = Counter()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._record, name="pcap_record", daemon=True)
+        self._thread.start()
+
+    def _record(self) -> None:
+        while not self._stop.is_set():
+            got = self.link.recv(0.05)
+            if got is None:
+                continue
+            t_ns, frame = got
+            if self.writer is None:
+                self.writer = PcapngWriter(self.path)
+            self.writer.write(frame, t_ns, interface=self.interface)
+            ethertype = frame[16:18] if frame[12:14] == b"\x81\x00" else frame[12:14]
+            self.frames["sv" if ethertype == b"\x88\xba" else "goose"] += 1
+
+    def finish(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        if self.writer is not None:
+            self.writer.close()
+        self.link.close()
+        print(json.dumps({"pcap_recorder": dict(self.frames)}), flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_nodes(lambda: [PcapRecorderNode()], argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

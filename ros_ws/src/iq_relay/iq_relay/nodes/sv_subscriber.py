@@ -1,0 +1,201 @@
+"""sv_subscriber node: IEC 61850-9-2 Sampled Values from a network interface -> `/bus1/sampled_values`.
+
+The IED's process-bus input. Frames come from a real merging unit, a test set or the lab's own
+sv_publisher; the node keeps the one stream selected by svID (and, if set, APPID and destination MAC),
+turns its ASDUs into the relays' sample batches (iq_relay.process_bus.SvAssembler: one counter without
+wrap, gaps passed on for the stream guard to block on, duplicates and late samples dropped, quality and
+the simulate bit carried) and publishes them as `SampledValues` on the graph's topic, for the relays as
+they are.
+
+Frames that do not decode (truncated, oversized, malformed: iq_common.iec61850.sv.SvDecodeError) or belong
+to another stream are counted by reason; every reason and every supervision event (gap, duplicate,
+confRev change, realignment) goes to `/diagnostics` once a second, and the first of each kind to the log.
+
+The frames are read on a thread of their own (a raw socket); the batches are published from it, so the
+executor's callbacks never hold up the wire. Where a sample lies on the counter is taken from the node's
+clock (under use_sim_time the plant's /clock: the IED's synchronised time, as PTP would give it).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+from iq_common import sv_cdr, topics
+from iq_common.iec61850 import sv
+from iq_common.iec61850.link import RawLink
+from iq_common.params import ParamSpec, declare
+from iq_common.runtime import run_nodes
+from iq_common.simclock import wall_timer
+from iq_common.timebase import split_ns
+from iq_msgs.msg import SampledValues, StreamProgress
+from iq_common.discovery import NOT_GATING
+from iq_relay.process_bus import SvAssembler
+
+__all__ = ["SvSubscriberNode", "main"]
+
+_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("interface", "lo", "network interface the SV frames arrive on", read_only=True),
+    ParamSpec("sv_id", "IQLAB_MU01", "svID of the stream to take (empty: the first stream heard)", read_only=True),
+    ParamSpec("app_id", -1, "APPID of the stream to take (-1: any)", (-1, 0xFFFF), read_only=True),
+    ParamSpec("dst_mac", "", "destination MAC of the stream to take (empty: any)", read_only=True),
+    ParamSpec("profile", "9-2LE", "the stream's profile, for its rate: 9-2LE or 61869-9", read_only=True),
+    ParamSpec("f_hz", 50.0, "nominal frequency (9-2LE's rate is 80 samples a cycle)", (1.0, 1000.0), read_only=True),
+    # 4 samples at 4 kHz: the 1 ms batches of the ROS path (README, Measured performance).
+    ParamSpec("batch_samples", 4, "samples per published batch", (1, 100000), read_only=True),
+    ParamSpec("flush_after_ms", 2.0, "publish a part batch when the stream has been silent this long",
+              (0.0, 10000.0), read_only=True),
+    ParamSpec("epoch_ns", 0, "time of the run's sample 0 (a whole second), so the counter is the plant's; "
+                             "0: none (the counter counts from the Unix epoch)", (0, 2**62), read_only=True),
+    ParamSpec("run_id", "", "the run id stamped on the published batches", read_only=True),
+    ParamSpec("frame_id", "bus1", "the measurement point the batches are of", read_only=True),
+    ParamSpec("expect_subscribers", 0, "announce ready (StreamProgress, not gating) only once this many subscribe "
+                                       "to the published stream: the relays are listening before the plant starts",
+              (0, 1000), read_only=True),
+)
+
+
+class SvSubscriberNode(Node):
+    def __init__(self, node_name: str = "sv_subscriber", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        p = declare(self, _PARAMETERS)
+        self._p = p
+        profile = str(p["profile"])
+        rate = sv.profile_rate_hz(profile, float(p["f_hz"]))  # SvConfigError (a LabError) names a bad profile
+        self.assembler = SvAssembler(float(rate), int(p["batch_samples"]), epoch_ns=int(p["epoch_ns"]),
+                                     run_id=str(p["run_id"]))
+        self._want_sv_id = str(p["sv_id"])
+        self._want_app_id = int(p["app_id"])
+        self._want_dst = str(p["dst_mac"]).lower()
+        self.refused: Counter[str] = Counter()  # frames not taken, by reason
+        self._said: set[str] = set()
+        self.published = 0
+        self._smp_synch = SampledValues.SMP_SYNCH_NONE
+        self.lag_ns: list[int] = []
+        self._pub = self.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._ready_pub = self.create_publisher(StreamProgress, topics.STREAM_PROGRESS, topics.EVENTS_QOS)
+        self.link = RawLink(str(p["interface"]), ethertypes=(0x88BA,))  # a LabError naming the interface
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._receive, name="sv_receive", daemon=True)
+        self._thread.start()
+        wall_timer(self, 1.0, self._diagnose)
+        wall_timer(self, 0.05, self._announce)
+
+    def _announce(self) -> None:
+        if self._pub.get_subscription_count() >= int(self._p["expect_subscribers"]):
+            self._ready_pub.publish(StreamProgress(run_id=str(self._p["run_id"]), consumer=self.get_name(),
+                                                   next_sample=NOT_GATING))
+
+    # --- the wire ------------------------------------------------------------------------------------------
+    def _refuse(self, kind: str, detail: str) -> None:
+        self.refused[kind] += 1
+        if kind not in self._said:
+            self._said.add(kind)
+            self.get_logger().warning(f"SV frame refused ({kind}): {detail}")
+
+    def _selected(self, frame: sv.SvFrame) -> bool:
+        if self._want_app_id >= 0 and frame.app_id != self._want_app_id:
+            self._refuse("other APPID", f"APPID {frame.app_id:#06x}, taking {self._want_app_id:#06x}")
+            return False
+        if self._want_dst and frame.dst != self._want_dst:
+            self._refuse("other destination", f"destination {frame.dst}, taking {self._want_dst}")
+            return False
+        if not self._want_sv_id:
+            self._want_sv_id = frame.asdus[0].sv_id if frame.asdus else ""
+        if any(a.sv_id != self._want_sv_id for a in frame.asdus):
+            self._refuse("other svID", f"svID {frame.asdus[0].sv_id!r}, taking {self._want_sv_id!r}")
+            return False
+        return True
+
+    def _receive(self) -> None:
+        flush_ns = round(float(self._p["flush_after_ms"]) * 1e6)
+        last_ns = 0
+        while not self._stop.is_set():
+            got = self.link.recv(0.001)
+            if got is None:
+                if self.assembler.pending and time.time_ns() - last_ns > flush_ns:
+                    self._publish(self.assembler.flush())
+                continue
+            t_kernel, raw = got
+            last_ns = time.time_ns()
+            self.lag_ns.append(last_ns - t_kernel)  # the frame's wait between the kernel and this thread
+            # The sample's place on the counter comes from this node's clock: the graph's one clock (the
+            # plant's /clock under use_sim_time), as an IED takes it from its time source (PTP); the
+            # kernel's receive time is wall time, which the simulated time is not in general.
+            now_ns = self.get_clock().now().nanoseconds
+            try:
+                frame = sv.decode_sv(raw)
+            except sv.SvDecodeError as exc:
+                self._refuse("malformed", str(exc))
+                continue
+            if not self._selected(frame):
+                continue
+            batches = []
+            for a in frame.asdus:
+                batches += self.assembler.feed(sv_id=a.sv_id, smp_cnt=[a.smp_cnt], conf_rev=a.conf_rev,
+                                               values=a.values[None, :], quality=a.quality[None, :],
+                                               simulation=frame.simulation, now_ns=now_ns)
+                self._smp_synch = a.smp_synch
+            self._publish(batches)
+
+    def _publish(self, batches: Sequence[Any]) -> None:
+        for b in batches:
+            sec, nanosec = split_ns(b.stamp_ns)
+            self._pub.publish(sv_cdr.encode(
+                stamp_sec=sec, stamp_nanosec=nanosec, frame_id=str(self._p["frame_id"]), sv_id=b.sv_id,
+                conf_rev=b.conf_rev, first_sample=b.first_sample, sample_rate_hz=b.sample_rate_hz,
+                smp_synch=self._smp_synch, quality=b.quality, v=b.v, i=b.i, run_id=b.run_id))
+            self.published += 1
+
+    # --- reports -------------------------------------------------------------------------------------------
+    def _diagnose(self) -> None:
+        st = self.assembler.stats
+        for note in st.notes[-20:]:
+            if note.split(":")[0] not in self._said:
+                self._said.add(note.split(":")[0])
+                self.get_logger().warning(f"SV stream: {note}")
+        st.notes.clear()
+        bad = st.gaps or st.duplicates or st.conf_rev_changes or sum(self.refused.values())
+        values = {"asdus": st.asdus, "batches published": self.published, "gaps": st.gaps,
+                  "missing samples": st.missing_samples, "duplicates dropped": st.duplicates,
+                  "realigned": st.realigned, "confRev changes": st.conf_rev_changes,
+                  **{f"refused: {k}": v for k, v in self.refused.items()}}
+        status = DiagnosticStatus(level=DiagnosticStatus.WARN if bad else DiagnosticStatus.OK,
+                                  name=f"{self.get_name()}: SV stream {self._want_sv_id or '(any)'}",
+                                  message="stream has errors" if bad else "stream good",
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        self._diag_pub.publish(DiagnosticArray(status=[status]))
+
+    def finish(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        self._publish(self.assembler.flush())
+        self.link.close()
+        st = self.assembler.stats
+        lag = np.array(self.lag_ns or [0]) / 1e3
+        print(json.dumps({"sv_subscriber": {
+            "asdus": st.asdus, "batches": self.published, "gaps": st.gaps, "duplicates": st.duplicates,
+            "refused": sum(self.refused.values()),
+            "kernel_to_thread_us": {q: round(float(np.percentile(lag, v)), 1) for q, v in (("p50", 50), ("p99", 99))}
+                                   | {"max": round(float(lag.max()), 1)}}}), flush=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    # Two threads share the interpreter here (the wire's and the executor's): hand the GIL over every 50 µs
+    # instead of Python's 5 ms, or a frame waits for the other thread's time slice.
+    sys.setswitchinterval(5e-5)
+    return run_nodes(lambda: [SvSubscriberNode()], argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""The graph over the process bus (scripts/run --process-bus, issue 15.5): SV frames out of the plant, into the
+relays, GOOSE trips back to the breaker, on the loopback interface of this host.
+
+- open loop: the relays decide on the stream they receive from the wire exactly what they decide on the ROS
+  topic at the same rate (the same trips, samples and loops; the 1 mA / 10 mV quantisation of 9-2LE does
+  not move a solid fault's decisions), and tshark, the independent decoder, reads every SV frame of the
+  capture: svID, smpCnt running on through its wrap, confRev, smpSynch, and values within half a count of
+  the plant's stream;
+- closed loop: the breaker opens on the relay's GOOSE trip, never on its ROS trip (not subscribed then).
+
+The realtime figures (departure jitter, transfer time) are scripts/bench process-bus's, not asserted here.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from _procs import bag_trips, run_on_own_domain
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+CASE = ["--source", "SG", "--mf", "0.5", "--rf", "0", "--prefault", "0.2"]
+
+
+@pytest.fixture(scope="module")
+def quad_only(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from iq_relay.settings_file import DEFAULT_RELAYS_FILE
+
+    doc = yaml.safe_load(DEFAULT_RELAYS_FILE.read_text())
+    path = tmp_path_factory.mktemp("relays") / "quad.yaml"
+    path.write_text(yaml.safe_dump({"quad": doc["quad"]}))
+    return path
+
+
+def _run(out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    done = run_on_own_domain([sys.executable, "-m", "iq_lab.graph", *CASE, "--out", str(out), *extra], 240.0)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+    return done
+
+
+def _rows(out: Path) -> list[tuple]:
+    return [(r["relay"], r["element"], r["expected"], r["tripped"], r["trip_time_ms"], r["verdict"])
+            for r in csv.DictReader((out / "comparison.csv").open())]
+
+
+def _events(bag: Path) -> list[tuple[int, str]]:
+    from iq_relay.bag import decode_message, read_bag
+
+    return [(m.event, m.relay_id) for m in (decode_message(r) for r in read_bag(bag, on_damage=lambda e: None)
+                                            if r.topic == "/grid_sim/fault_events")]
+
+
+def _json_line(stdout: str, key: str) -> dict:
+    return next(json.loads(line)[key] for line in stdout.splitlines() if line.startswith(f'{{"{key}"'))
+
+
+def test_open_loop_the_relays_decide_on_the_wire_as_on_the_topic_and_tshark_reads_every_frame(
+        quad_only: Path, tmp_path: Path) -> None:
+    ros = tmp_path / "ros"
+    _run(ros, "--open-loop", "--sample-rate", "4000", "--batch-size", "4", "--duration", "1.2",
+         "--relays", str(quad_only))
+    wire = tmp_path / "wire"
+    done = _run(wire, "--open-loop", "--process-bus", "--pcap", str(tmp_path / "bus.pcapng"), "--duration", "1.2",
+                "--relays", str(quad_only))
+    stream = _json_line(done.stdout, "sv_subscriber")
+    assert stream["asdus"] == 4800 and stream["gaps"] == stream["duplicates"] == stream["refused"] == 0
+    trips = bag_trips(wire / "bag")
+    assert trips and trips == bag_trips(ros / "bag")  # every decision, its sample and loops
+    assert _rows(wire) == _rows(ros)
+    assert ("quad", "quad.zone1", "internal", "True") == _rows(wire)[0][:4]
+
+    exe = shutil.which("tshark")
+    assert exe, "tshark not found: scripts/setup --test-tools installs it"
+    fields = ["sv.svID", "sv.smpCnt", "sv.confRev", "sv.smpSynch", "sv.meas_value"]
+    out = subprocess.run([exe, "-r", str(tmp_path / "bus.pcapng"), "-Y", "sv", "-T", "fields",
+                          "-o", "sv.decode_data_as_phsmeas:TRUE", "-E", "separator=;", "-E", "aggregator=,",
+                          *[a for f in fields for a in ("-e", f)]], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = [line.split(";") for line in out.stdout.splitlines()]
+    assert len(lines) == 4800
+    assert {(sv_id, conf, synch) for sv_id, _, conf, synch, _ in lines} == {("IQLAB_MU01", "1", "2")}
+    cnt = np.array([int(c) for _, c, _, _, _ in lines])
+    assert cnt[0] == 0 and (np.diff(cnt) % 4000 == 1).all() and (cnt == 0).sum() == 2  # on through the wrap at 4000
+    values = np.array([[int(x) for x in v.split(",")] for *_, v in lines])
+
+    from iq_common import sv_cdr
+    from iq_relay.bag import read_bag
+
+    plant = {}
+    for r in read_bag(wire / "bag", on_damage=lambda e: None):
+        if r.topic == "/bus1/sampled_values":
+            f = sv_cdr.decode(r.data)
+            for j in range(f.samples.shape[0]):
+                plant[f.first_sample + j] = f.samples[j]
+    x = np.array([plant[k] for k in range(4800)])  # the stream's samples, smpCnt k mod 4000 in order
+    assert np.abs(values[:, 4:7] * 1e-2 - x[:, 0:3]).max() <= 0.005 + 1e-9  # UA UB UC, 10 mV
+    assert np.abs(values[:, 0:3] * 1e-3 - x[:, 3:6]).max() <= 0.0005 + 1e-9  # IA IB IC, 1 mA
+    # IN and UN: the sums of the phases, rounded once (so within 1.5 counts of the sum of the rounded phases).
+    assert np.abs(values[:, 3] - values[:, 0:3].sum(axis=1)).max() <= 1.5
+    assert np.abs(values[:, 7] - values[:, 4:7].sum(axis=1)).max() <= 1.5
+
+
+def test_closed_loop_the_breaker_opens_on_the_goose_trip(quad_only: Path, tmp_path: Path) -> None:
+    out = tmp_path / "closed"
+    done = _run(out, "--process-bus", "--duration", "1.5", "--relays", str(quad_only))
+    events = _events(out / "bag")
+    from iq_msgs.msg import FaultEvent
+
+    assert (FaultEvent.EVENT_TRIP_COMMAND, "quad") in events
+    assert any(e == FaultEvent.EVENT_BREAKER_OPEN for e, _ in events)
+    assert _json_line(done.stdout, "goose_publisher")["state_changes"] >= 2  # the first state and the trip
