@@ -8,8 +8,11 @@ import subprocess
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from typing import TypeVar
 
 from iq_common.domains import claim_domain
+
+T = TypeVar("T")
 
 
 def start(module: str, *args: str, env: Mapping[str, str] | None = None) -> subprocess.Popen[str]:
@@ -63,3 +66,25 @@ def bag_trips(bag: "os.PathLike[str] | str") -> list[tuple]:
             t = decode_message(r)
             out.append((t.relay_id, t.element, t.criterion, t.sample, tuple(t.loops), t.operate))
     return sorted(out)
+
+
+def ip(*args: str) -> subprocess.CompletedProcess[str]:
+    """`ip ARGS`, its output captured."""
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=20)
+
+
+def netns_up(made: "T") -> Iterator["T"]:
+    """A fixture's body for a network namespace setup `made` (with .up(), .down() and .ns): skipped where
+    `ip netns add` is not permitted; up for the test, down after it, and the namespace gone."""
+    import pytest
+
+    probe = ip("netns", "add", f"iqprobe{os.getpid()}")
+    if probe.returncode != 0:
+        pytest.skip(f"ip netns is not permitted here: {probe.stderr.strip()}")
+    ip("netns", "del", f"iqprobe{os.getpid()}")
+    try:
+        made.up()
+        yield made
+    finally:
+        made.down()
+    assert made.ns not in ip("netns", "list").stdout

@@ -37,6 +37,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from _procs import ip as _ip, netns_up
 from iq_common.errors import LabError
 from iq_common.iec61850 import sv
 from iq_common.iec61850.goose import (Array, BitString, GooseConfig, GooseEncoder, Structure, Unsigned, UtcTime,
@@ -412,8 +413,6 @@ def test_tshark_reads_every_goose_field_as_encoded(tmp_path: Path) -> None:
 CLONE_NEWNET = 0x40000000
 
 
-def _ip(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=20)
 
 
 @contextmanager
@@ -455,17 +454,7 @@ class Veth:
 
 @pytest.fixture
 def veth() -> Iterator[Veth]:
-    probe = _ip("netns", "add", f"iqprobe{os.getpid()}")
-    if probe.returncode != 0:
-        pytest.skip(f"ip netns is not permitted here: {probe.stderr.strip()}")
-    _ip("netns", "del", f"iqprobe{os.getpid()}")
-    made = Veth()
-    try:
-        made.up()
-        yield made
-    finally:
-        made.down()
-    assert made.ns not in _ip("netns", "list").stdout
+    yield from netns_up(Veth())
 
 
 def _received(link: RawLink, quiet_s: float = 0.3) -> list[tuple[int, bytes]]:

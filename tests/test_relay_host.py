@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from _procs import bag_trips as _trips, own_domain
+from _procs import bag_trips as _trips, ip as _ip, netns_up, own_domain
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -40,8 +40,6 @@ def _verdicts(out_dir: Path) -> list[tuple]:
                    r["verdict"]) for r in rows)
 
 
-def _ip(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=20)
 
 
 class Link:
@@ -78,17 +76,7 @@ class Link:
 
 @pytest.fixture
 def link() -> Iterator[Link]:
-    probe = _ip("netns", "add", f"iqprobe{os.getpid()}")
-    if probe.returncode != 0:
-        pytest.skip(f"ip netns is not permitted here: {probe.stderr.strip()}")
-    _ip("netns", "del", f"iqprobe{os.getpid()}")
-    made = Link()
-    try:
-        made.up()
-        yield made
-    finally:
-        made.down()
-    assert made.ns not in _ip("netns", "list").stdout
+    yield from netns_up(Link())
 
 
 @pytest.fixture(scope="module")
