@@ -78,6 +78,22 @@ def test_open_loop_the_relays_decide_on_the_wire_as_on_the_topic_and_tshark_read
     assert _rows(wire) == _rows(ros)
     assert ("quad", "quad.zone1", "internal", "True") == _rows(wire)[0][:4]
 
+    # The capture replays through the relays (scripts/replay FILE.pcapng) to the same decisions, judged against
+    # --fault-at: the live run's inception (the capture's first frame is sample 0).
+    from iq_relay.bag import decode_message, read_bag
+
+    inception = next(m.inception_sample for m in (decode_message(r) for r in read_bag(wire / "bag")
+                                                  if r.topic == "/grid_sim/fault_events") if m.event == 1)
+    replayed = tmp_path / "replayed"
+    done = run_on_own_domain([sys.executable, "-m", "iq_relay.replay", str(tmp_path / "bus.pcapng"), "--relays",
+                              str(quad_only), "--fault-at", str(inception / 4000), "--expect", "internal", "--record",
+                              "--out",
+                              str(replayed)])
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert bag_trips(replayed / "bag") == trips
+    live_rows = {(r[0], r[1]): r[3:5] for r in _rows(wire)}
+    assert {(r[0], r[1]): r[3:5] for r in _rows(replayed)} == live_rows  # tripped, trip time
+
     exe = shutil.which("tshark")
     assert exe, "tshark not found: scripts/setup --test-tools installs it"
     fields = ["sv.svID", "sv.smpCnt", "sv.confRev", "sv.smpSynch", "sv.meas_value"]

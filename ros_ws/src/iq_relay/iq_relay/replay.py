@@ -1,10 +1,12 @@
-"""Replay a recording (MCAP bag or COMTRADE record) through the relays, the logger and optionally the recorder.
+"""Replay a recording (MCAP bag, COMTRADE record or SV capture) through the relays, the logger and optionally the recorder.
 
     scripts/replay PATH [--max | --realtime [--rate N]] [--relays FILE] [--channel-map MAP]
                         [--fault-at SECONDS] [--expect internal|external|none] [--record] [--out DIR]
 
-PATH: a bag directory, an .mcap file, or a COMTRADE .cfg (then --channel-map is
-needed, e.g. "va=SBUS A V-node,vb=SBUS B V-node,...,ic=SBUS C 25 I-branch").
+PATH: a bag directory, an .mcap file, a COMTRADE .cfg (then --channel-map is
+needed, e.g. "va=SBUS A V-node,vb=SBUS B V-node,...,ic=SBUS C 25 I-branch"), or
+an IEC 61850-9-2 capture (.pcapng, .pcap: its first SV stream, as the IED's
+process-bus input takes it; --fault-at counts from its first frame).
 The relays are those of --relays (default: the lab's, as in scripts/run); the
 comparison table is printed at the end. A COMTRADE record is judged against
 the truth given: the inception at --fault-at (default: the record's trigger
@@ -37,7 +39,7 @@ FREQUENCY_TOLERANCE = 0.01
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="scripts/replay", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("path", type=Path, help="bag directory, .mcap file or COMTRADE .cfg")
+    p.add_argument("path", type=Path, help="bag directory, .mcap file, COMTRADE .cfg or SV capture (.pcapng, .pcap)")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--max", dest="pacing", action="store_const", const="max",
                       help="as fast as the relays keep up (default)")
@@ -130,12 +132,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"replay: {args.path}: no such file or directory", file=sys.stderr)
         return 1
     comtrade = args.path.suffix.lower() == ".cfg"
+    capture = args.path.suffix.lower() in (".pcapng", ".pcap")  # an IEC 61850-9-2 SV capture
     if comtrade and not args.channel_map:
         print("replay: a COMTRADE record needs --channel-map va=...,vb=...,vc=...,ia=...,ib=...,ic=...", file=sys.stderr)
         return 2
-    if not comtrade and (args.fault_at is not None or args.expect is not None):
-        print("replay: --fault-at and --expect are for a COMTRADE record (a bag carries its own truth)",
-              file=sys.stderr)
+    if not (comtrade or capture) and (args.fault_at is not None or args.expect is not None):
+        print("replay: --fault-at and --expect are for a COMTRADE record or an SV capture (a bag carries its own "
+              "truth)", file=sys.stderr)
         return 2
     from iq_common.runtime import check_ranges
     from iq_relay.nodes.replay import _PARAMETERS
@@ -150,6 +153,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # after start-up, with a traceback from each process).
         check_ranges(_PARAMETERS, {"rate": ("--rate", args.rate), "batch_samples": ("--batch-samples", args.batch_samples),
                                    "sample_rate_hz": ("--sample-rate", sample_rate)})
+        if capture:
+            fault_at = args.fault_at
         if comtrade:
             fault_at, warnings = _comtrade_truth(args, f_hz)
             for warning in warnings:

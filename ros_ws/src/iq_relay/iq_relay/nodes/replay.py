@@ -190,8 +190,80 @@ def comtrade_items(path: Path, channel_map: str, sample_rate_hz: float, batch_si
     yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(stop)))
 
 
+CAPTURES = (".pcapng", ".pcap")
+_SV_RATES = (4000.0, 4800.0)  # 9-2LE at 50 / 60 Hz, IEC 61869-9
+
+
+def capture_items(path: Path, batch_size: int, damage: list[str], fault_at_s: float | None = None,
+                  expect: str = "", sv_id: str = "") -> Iterator[ReplayItem]:
+    """An IEC 61850-9-2 capture (pcapng or pcap) as a stream: the SV stream `sv_id` (empty: the first heard) put
+    together as the IED's process-bus input does it (iq_relay.process_bus.SvAssembler), on the capture's
+    clock: the first frame's sample is its smpCnt, its time the capture's. One case; its inception at
+    fault_at_s (s after the first frame), its truth `expect` as for COMTRADE."""
+    from iq_common.iec61850 import sv
+    from iq_common.iec61850.pcap import read_frames
+    from iq_relay.process_bus import SvAssembler
+
+    frames = []
+    for captured in read_frames(path, on_warning=lambda w: damage.append(str(w))):
+        ethertype = captured.frame[16:18] if captured.frame[12:14] == b"\x81\x00" else captured.frame[12:14]
+        if ethertype != b"\x88\xba" or captured.t_ns is None:
+            continue
+        try:
+            frame = sv.decode_sv(captured.frame)
+        except sv.SvDecodeError as exc:
+            damage.append(f"frame at {captured.t_ns} ns: {exc}")
+            continue
+        sv_id = sv_id or (frame.asdus[0].sv_id if frame.asdus else "")
+        if frame.asdus and frame.asdus[0].sv_id == sv_id:
+            frames.append((captured.t_ns, frame))
+    if not frames:
+        raise ValueError(f"{path}: no Sampled Values frames" + (f" of svID {sv_id!r}" if sv_id else ""))
+    n_asdus = sum(len(f.asdus) for _, f in frames)
+    span_s = (frames[-1][0] - frames[0][0]) / 1e9
+    measured = (n_asdus - len(frames[-1][1].asdus)) / span_s if span_s > 0 else _SV_RATES[0]
+    rate = min(_SV_RATES, key=lambda r: abs(r - measured))  # the frames carry no rate in 9-2LE: from their pace
+    t_first, first = frames[0][0], frames[0][1].asdus[0].smp_cnt
+    epoch = t_first - round(first * 1e9 / rate)  # the first frame's counter is its smpCnt
+    assembler = SvAssembler(rate, batch_size, epoch_ns=epoch)
+    fault_type, m_f = EXPECTATIONS[expect]
+    inception = (None if fault_at_s is None or fault_type == "none" else first + round(fault_at_s * rate))
+    case = dict(case_id=path.stem, source_kind="PCAP", fault_type=fault_type, m_f=m_f, sample_rate_hz=rate)
+    yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(FaultEvent(event=FaultEvent.EVENT_CASE_START,
+                                                                             **case))))
+    end = 0
+
+    def stream(batches: list) -> Iterator[ReplayItem]:
+        nonlocal inception, end
+        for batch in batches:
+            if inception is not None and inception < batch.end_sample:
+                event = FaultEvent(event=FaultEvent.EVENT_FAULT_INCEPTION, inception_sample=inception,
+                                   sample=inception, **case)
+                stamp_ns = epoch + sample_offset_ns(inception, rate)
+                for header in (event.header.stamp, event.inception_stamp):
+                    header.sec, header.nanosec = split_ns(stamp_ns)
+                yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(event)))
+                inception = None
+            sec, nanosec = split_ns(batch.stamp_ns)
+            data = sv_cdr.encode(stamp_sec=sec, stamp_nanosec=nanosec, frame_id="bus1", sv_id=batch.sv_id,
+                                 conf_rev=batch.conf_rev, first_sample=batch.first_sample, sample_rate_hz=rate,
+                                 quality=batch.quality, v=batch.v, i=batch.i)
+            end = batch.end_sample
+            yield ReplayItem(topics.SAMPLED_VALUES, data, batch.first_sample, batch.n, rate)
+
+    for t_ns, frame in frames:
+        for a in frame.asdus:
+            yield from stream(assembler.feed(sv_id=a.sv_id, smp_cnt=[a.smp_cnt], conf_rev=a.conf_rev,
+                                             values=a.values[None, :], quality=a.quality[None, :],
+                                             simulation=frame.simulation, now_ns=t_ns))
+    yield from stream(assembler.flush())
+    damage += assembler.stats.notes
+    yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(FaultEvent(event=FaultEvent.EVENT_CASE_END,
+                                                                             sample=end, **case))))
+
+
 _PARAMETERS: tuple[ParamSpec, ...] = (
-    ParamSpec("path", "", "bag directory, .mcap file or COMTRADE .cfg to replay"),
+    ParamSpec("path", "", "bag directory, .mcap file, COMTRADE .cfg or SV capture (.pcapng, .pcap) to replay"),
     ParamSpec("pacing", "max", "realtime (original pace × rate) or max (as fast as the consumers keep up)"),
     ParamSpec("rate", 1.0, "realtime pacing: × real time", (0.001, 1000.0)),
     ParamSpec("lockstep_consumers", [""], "node names whose StreamProgress gates the stream"),
@@ -205,9 +277,9 @@ _PARAMETERS: tuple[ParamSpec, ...] = (
                             "progress)"),
     ParamSpec("batch_samples", 0, "bag: join recorded batches into messages of this many samples (0: as recorded)",
                                   (0, 100000)),
-    ParamSpec("fault_at_s", -1.0, "COMTRADE: fault inception, s from the record's start (< 0: none known)",
+    ParamSpec("fault_at_s", -1.0, "COMTRADE, capture: fault inception, s from the record's start (< 0: none known)",
                                   (-1.0, 1e6)),
-    ParamSpec("expect", "", "COMTRADE: internal, external or none (empty: no ground truth, not judged)"),
+    ParamSpec("expect", "", "COMTRADE, capture: internal, external or none (empty: no ground truth, not judged)"),
 )
 
 
@@ -223,7 +295,12 @@ class ReplayNode(Node):
         # stream goes out at the pace of its consumers, not of the reader (the bag reader holds the
         # whole file in memory anyway). load_s in the final report says what that took.
         loading = time.monotonic()
-        if path.suffix.lower() == ".cfg":
+        if path.suffix.lower() in CAPTURES:
+            if p["expect"] not in EXPECTATIONS:
+                raise ValueError(f"expect must be one of internal, external, none or empty, got {p['expect']!r}")
+            items = list(capture_items(path, int(p["batch_size"]), self.damage,
+                                       None if p["fault_at_s"] < 0 else float(p["fault_at_s"]), p["expect"]))
+        elif path.suffix.lower() == ".cfg":
             if not p["channel_map"]:
                 raise ValueError("a COMTRADE replay needs channel_map (va=...,vb=...,vc=...,ia=...,ib=...,ic=...)")
             if p["expect"] not in EXPECTATIONS:
