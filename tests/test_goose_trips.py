@@ -18,7 +18,7 @@ NOW = 1_765_000_000 * 10**9
 def _msg(values=(False,) * 8 + (1,), **kw) -> GooseMessage:
     base = dict(dst="01:0c:cd:01:00:01", src="02:00:00:00:00:02", vlan=None, app_id=0x0101, gocb_ref=SUB.gocb_ref,
                 tal_ms=4, dat_set=SUB.dat_set, go_id="quad", t_ns=NOW - 1_000_000, st_num=1, sq_num=0, test=False,
-                conf_rev=1, nds_com=False, num_entries=len(values), values=tuple(values))
+                conf_rev=1, nds_com=False, num_entries=len(values), values=tuple(values), t_quality=0x8A)
     return GooseMessage(**{**base, **kw})
 
 
@@ -47,6 +47,12 @@ def test_an_invalid_trip_message_is_ignored_with_its_reason(change, kind, says) 
     listener = GooseTripListener([SUB])
     v = listener.receive(_msg(ZONE1_TRIP, **change), NOW)
     assert not v.trip and says in v.reason and listener.ignored == {kind: 1}
+
+
+def test_the_age_of_t_is_judged_only_from_a_synchronised_clock() -> None:
+    # A publisher that has no time yet says so (ClockNotSynchronized): its t of 0 is no age.
+    assert GooseTripListener([SUB]).receive(_msg(ZONE1_TRIP, t_ns=0, t_quality=0xAA), NOW).trip
+    assert not GooseTripListener([SUB]).receive(_msg(ZONE1_TRIP, t_ns=0, t_quality=0x8A), NOW).trip
 
 
 def test_a_repeat_long_after_its_states_change_is_alive() -> None:

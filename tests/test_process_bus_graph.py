@@ -127,7 +127,8 @@ def test_open_loop_the_relays_decide_on_the_wire_as_on_the_topic_and_tshark_read
 
 def test_closed_loop_the_breaker_opens_on_the_goose_trip(quad_only: Path, tmp_path: Path) -> None:
     out = tmp_path / "closed"
-    done = _run(out, "--process-bus", "--duration", "1.5", "--relays", str(quad_only))
+    # 3 s: on this 2-core machine the trip reaches the breaker 0.6-1.3 s after its decision (README).
+    done = _run(out, "--process-bus", "--duration", "3", "--relays", str(quad_only))
     events = _events(out / "bag")
     from iq_msgs.msg import FaultEvent
 

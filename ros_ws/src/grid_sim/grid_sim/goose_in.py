@@ -8,9 +8,10 @@ these hold, and otherwise it is ignored with its reason (counted, and said once 
 - it is of a subscribed control block (gocbRef and APPID both match) with the configured data set, confRev
   and number of entries (a data set not configured is never read: its entries could mean anything);
 - its test (simulation) flag is clear: a test message never reaches a live breaker (IEC 61850-7-4 Beh);
-- it is alive: the first message of a state (sqNum 0) arrives within its timeAllowedToLive of the state's
-  time `t`, give or take the clocks' skew (one held back or replayed later is stale; a repeat is later
-  than `t` by design), and a TAL of 0 is never alive;
+- it is alive: the first message of a state (sqNum 0) from a publisher whose clock is synchronised (its
+  `t`'s time quality says so) arrives within its timeAllowedToLive of the state's time `t`, give or take
+  the clocks' skew (one held back or replayed later is stale; a repeat is later than `t` by design; an
+  unsynchronised `t` says nothing), and a TAL of 0 is never alive;
 - its stNum is new (greater than the last accepted one, modulo the wrap) or it repeats the last state
   (same stNum, greater sqNum); an older stNum, or the same stNum and sqNum again, is a duplicate or a
   message out of order;
@@ -30,6 +31,7 @@ from typing import Any
 __all__ = ["GooseSubscription", "GooseVerdict", "GooseTripListener", "GooseInput"]
 
 _ST_NUM_HALF = 2**31  # stNum INT32U: "newer" is ahead by less than half the range
+_CLOCK_NOT_SYNCHRONIZED = 0x20  # UtcTime quality (IEC 61850-8-1): the publisher's clock is not synchronised
 
 
 @dataclass(frozen=True)
@@ -90,7 +92,10 @@ class GooseTripListener:
             return self._ignore("test", sub.relay_id, "test (simulation) flag set: not for a live breaker")
         # t is the time of the state's change: a repeat (sqNum > 0) is later than it by design; the first
         # message of a state (sqNum 0) must arrive within its TAL of it, else it was held back or replayed.
-        if msg.tal_ms <= 0 or (msg.sq_num == 0 and now_ns - msg.t_ns > (msg.tal_ms + self.clock_skew_ms) * 1e6):
+        # t can be judged only when the publisher says its clock is synchronised (UtcTime quality, 8-1).
+        synchronised = not msg.t_quality & _CLOCK_NOT_SYNCHRONIZED
+        if msg.tal_ms <= 0 or (synchronised and msg.sq_num == 0
+                               and now_ns - msg.t_ns > (msg.tal_ms + self.clock_skew_ms) * 1e6):
             age_ms = (now_ns - msg.t_ns) / 1e6
             return self._ignore("expired", sub.relay_id,
                                 f"timeAllowedToLive {msg.tal_ms:g} ms ran out: the state is {age_ms:.1f} ms old")

@@ -16,6 +16,7 @@ for them cost a fifth of a core).
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import threading
 import time
@@ -26,7 +27,8 @@ from rclpy.node import Node
 
 from iq_common import topics
 from iq_common.discovery import NOT_GATING
-from iq_common.iec61850.goose import GooseConfig, GooseEncoder, RetransmitSchedule
+from iq_common.iec61850.goose import (CLOCK_NOT_SYNCHRONIZED, LEAP_SECONDS_KNOWN, GooseConfig, GooseEncoder,
+                                      RetransmitSchedule)
 from iq_common.iec61850.link import RawLink
 from iq_common.iec61850.trip_blocks import (HEALTH_ALARM, HEALTH_OK, HEALTH_WARNING, TripBlock, block_entry,
                                             parse_blocks)
@@ -40,6 +42,10 @@ from iq_relay.kinds import relay_kind
 from iq_relay.launch import DEFAULT_RELAYS
 
 __all__ = ["GoosePublisherNode", "main"]
+
+# UtcTime quality (IEC 61850-8-1): leap seconds known, accuracy 10 bits (about 1 ms: the clock is read in user
+# space), and ClockNotSynchronized while the node has no time from the graph.
+_TIME_QUALITY = {True: LEAP_SECONDS_KNOWN | 10, False: LEAP_SECONDS_KNOWN | CLOCK_NOT_SYNCHRONIZED | 10}
 
 _PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("interface", "lo", "network interface the GOOSE leave on", read_only=True),
@@ -61,8 +67,8 @@ _PARAMETERS: tuple[ParamSpec, ...] = (
 
 
 class _Block:
-    def __init__(self, block: TripBlock, encoder: GooseEncoder, state: GooseState) -> None:
-        self.block, self.encoder, self.state = block, encoder, state
+    def __init__(self, block: TripBlock, encoders: dict[bool, GooseEncoder], state: GooseState) -> None:
+        self.block, self.encoders, self.state = block, encoders, state
         self.test = False  # a test decision stands: every message carries the test flag
         self.last_state_s: float | None = None
         self.t_ns = 0  # the state's time of change, on the node's clock
@@ -81,7 +87,10 @@ class GoosePublisherNode(Node):
             cfg = GooseConfig(gocb_ref=b.gocb_ref, dat_set=b.dat_set, src_mac=str(p["src_mac"]), go_id=b.go_id,
                               app_id=b.app_id, vlan_id=vlan, vlan_priority=int(p["vlan_priority"]))
             schedule = RetransmitSchedule(first_ms=float(p["first_ms"]), heartbeat_ms=float(p["heartbeat_ms"]))
-            self.blocks[b.relay_id] = _Block(b, GooseEncoder(cfg), GooseState(b.elements, schedule))
+            # t's time quality: synchronised once the node's clock runs (the graph's /clock), not before.
+            encoders = {synced: GooseEncoder(dataclasses.replace(cfg, time_quality=_TIME_QUALITY[synced]))
+                        for synced in (False, True)}
+            self.blocks[b.relay_id] = _Block(b, encoders, GooseState(b.elements, schedule))
         if not self.blocks:
             raise ValueError("goose_publisher: no relays given (parameter relays)")
         self.sent = 0
@@ -105,8 +114,8 @@ class GoosePublisherNode(Node):
             return
         if msg.sq_num == 0:
             blk.t_ns = self.get_clock().now().nanoseconds  # the state's change, on the graph's clock
-        self.link.send(blk.encoder.encode(msg.st_num, msg.sq_num, blk.t_ns, msg.tal_ms, list(msg.values),
-                                          test=blk.test))
+        encoder = blk.encoders[blk.t_ns > 0]  # a clock at 0 has not heard the graph's time yet
+        self.link.send(encoder.encode(msg.st_num, msg.sq_num, blk.t_ns, msg.tal_ms, list(msg.values), test=blk.test))
         self._lock.notify()
         self.sent += 1
         self.log.append((time.monotonic_ns(), blk.block.relay_id, msg.st_num, msg.sq_num, any(msg.values[:-1])))
