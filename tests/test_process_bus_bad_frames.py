@@ -56,6 +56,7 @@ def healthy_counts(k: int) -> np.ndarray:
 
 
 def test_bad_frames_are_refused_or_block_the_relay_with_a_reason_and_never_trip(tmp_path) -> None:
+    from iq_common import topics
     from iq_common.iec61850.link import RawLink
     from iq_msgs.msg import RelayState, StreamProgress, Trip
 
@@ -63,7 +64,8 @@ def test_bad_frames_are_refused_or_block_the_relay_with_a_reason_and_never_trip(
         states = spin.collect("/relays/state", RelayState)
         trips = spin.collect("/relays/trips", Trip)
         test_trips = spin.collect("/relays/test_trips", Trip)
-        progress = spin.collect("/bus1/stream_progress", StreamProgress)
+        # Transient local, as the nodes publish it: a relay says "ready" once, maybe before this subscription.
+        progress = spin.collect("/bus1/stream_progress", StreamProgress, topics.EVENTS_QOS)
         remap = ["-r", "/bus1/sampled_values:=/bad/sampled_values"]
         sub = start("iq_relay.nodes.sv_subscriber", "--ros-args", "-p", 'sv_id:="IQBAD_MU01"', "-p",
                     "expect_subscribers:=1", *remap)

@@ -127,6 +127,14 @@ class SvPublisherNode(Node):
                 "lateness_us": {"p50": round(float(np.percentile(late, 50)), 1),
                                 "p99": round(float(np.percentile(late, 99)), 1), "max": round(float(late.max()), 1)}}
 
+    def destroy_node(self) -> None:
+        self._stop.set()
+        with self._wake:
+            self._wake.notify()
+        self._thread.join(timeout=1.0)
+        self.link.close()
+        super().destroy_node()
+
     def finish(self) -> None:
         # What was queued still goes out (the last batch's frames are due within delay_ms).
         deadline = time.monotonic() + float(self._p["delay_ms"]) / 1e3 + 0.5

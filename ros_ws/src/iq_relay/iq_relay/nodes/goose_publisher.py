@@ -162,6 +162,14 @@ class GoosePublisherNode(Node):
                 due = min(b.state.schedule.next_due_ns or now + 10**9 for b in self.blocks.values())
                 self._lock.wait(max(due - time.monotonic_ns(), 0) / 1e9)
 
+    def destroy_node(self) -> None:
+        self._stop.set()
+        with self._lock:
+            self._lock.notify()
+        self._thread.join(timeout=1.0)
+        self.link.close()
+        super().destroy_node()
+
     def finish(self) -> None:
         self._stop.set()
         with self._lock:

@@ -55,6 +55,12 @@ class PcapRecorderNode(Node):
             ethertype = frame[16:18] if frame[12:14] == b"\x81\x00" else frame[12:14]
             self.frames["sv" if ethertype == b"\x88\xba" else "goose"] += 1
 
+    def destroy_node(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        self.link.close()
+        super().destroy_node()
+
     def finish(self) -> None:
         self._stop.set()
         self._thread.join(timeout=1.0)

@@ -176,9 +176,19 @@ class SvSubscriberNode(Node):
                                   values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         self._diag_pub.publish(DiagnosticArray(status=[status]))
 
-    def finish(self) -> None:
+    def _stop_wire(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=1.0)
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
+
+    def destroy_node(self) -> None:
+        # The wire's thread publishes: it ends before the publisher does (also without finish(), as in tests).
+        self._stop_wire()
+        self.link.close()
+        super().destroy_node()
+
+    def finish(self) -> None:
+        self._stop_wire()
         self._publish(self.assembler.flush())
         self.link.close()
         st = self.assembler.stats
