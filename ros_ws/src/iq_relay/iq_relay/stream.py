@@ -16,9 +16,9 @@ import numpy as np
 
 from iq_common import sv_cdr
 from iq_common.errors import LabError
-from iq_common.timebase import join_ns
+from iq_common.timebase import join_ns, split_ns
 
-__all__ = ["StreamError", "SampleBatch", "batch_from_msg", "batch_from_cdr", "PHASE_FIELDS"]
+__all__ = ["StreamError", "SampleBatch", "batch_from_msg", "batch_from_cdr", "batch_to_cdr", "PHASE_FIELDS"]
 
 PHASE_FIELDS = sv_cdr.PHASES  # va, vb, vc, ia, ib, ic
 
@@ -99,3 +99,13 @@ def _check(sv_id: str, first_sample: int, lengths: tuple[int, ...], rate: float)
         raise StreamError(f"{where}: the batch holds no samples")
     if not (np.isfinite(rate) and rate > 0.0):
         raise StreamError(f"{where}: sample_rate_hz must be a positive finite number, got {rate!r}")
+
+
+def batch_to_cdr(batch: SampleBatch, *, frame_id: str = "bus1", smp_synch: int = 0, sv_id: str | None = None) -> bytes:
+    """The serialised SampledValues of a batch (the inverse of `batch_from_cdr`); sv_id, if given, replaces
+    the batch's (a foreign record published under its own name)."""
+    sec, nanosec = split_ns(batch.stamp_ns)
+    return sv_cdr.encode(stamp_sec=sec, stamp_nanosec=nanosec, frame_id=frame_id,
+                         sv_id=batch.sv_id if sv_id is None else sv_id, conf_rev=batch.conf_rev,
+                         first_sample=batch.first_sample, sample_rate_hz=batch.sample_rate_hz, smp_synch=smp_synch,
+                         quality=batch.quality, v=batch.v, i=batch.i, run_id=batch.run_id)

@@ -34,6 +34,7 @@ from iq_common.simclock import ClockPublisher, wall_timer
 from iq_common.timebase import sample_offset_ns, split_ns
 from iq_msgs.msg import FaultEvent, SampledValues, StreamProgress
 from iq_relay.bag import BagError, BagTopic, header_stamp_ns, load_bag, load_schema
+from iq_relay.stream import SampleBatch, batch_to_cdr
 
 __all__ = ["ReplayNode", "ReplayItem", "bag_items", "main", "EXIT_DAMAGED"]
 
@@ -157,6 +158,30 @@ def _as_run(item: ReplayItem, run_id: str) -> ReplayItem:
 EXPECTATIONS = {"internal": ("fault", 0.0), "external": ("fault", 1.5), "none": ("none", 0.0), "": ("unknown", 0.0)}
 
 
+def _case_items(case: dict[str, Any], batches: Iterable[SampleBatch], inception: int | None,
+                sv_id: str | None = None) -> Iterator[ReplayItem]:
+    """A foreign record's one case as a stream: its start, its batches (published under sv_id if given) with
+    the inception event just before the batch that holds the inception sample (as the simulator sends it;
+    None: none known), and its end."""
+    yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(FaultEvent(event=FaultEvent.EVENT_CASE_START,
+                                                                             **case))))
+    end = 0
+    for batch in batches:
+        if inception is not None and inception < batch.end_sample:
+            event = FaultEvent(event=FaultEvent.EVENT_FAULT_INCEPTION, inception_sample=inception, sample=inception,
+                               **case)
+            stamp_ns = batch.stamp_ns + sample_offset_ns(inception - batch.first_sample, batch.sample_rate_hz)
+            for header in (event.header.stamp, event.inception_stamp):
+                header.sec, header.nanosec = split_ns(stamp_ns)
+            yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(event)))
+            inception = None
+        end = batch.end_sample
+        yield ReplayItem(topics.SAMPLED_VALUES, batch_to_cdr(batch, sv_id=sv_id), batch.first_sample, batch.n,
+                         batch.sample_rate_hz)
+    yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(FaultEvent(event=FaultEvent.EVENT_CASE_END,
+                                                                             sample=end, **case))))
+
+
 def comtrade_items(path: Path, channel_map: str, sample_rate_hz: float, batch_size: int,
                    damage: list[str], fault_at_s: float | None = None, expect: str = "") -> Iterator[ReplayItem]:
     """A COMTRADE record as a stream: one case; its fault inception at fault_at_s (s from the record's start,
@@ -166,28 +191,9 @@ def comtrade_items(path: Path, channel_map: str, sample_rate_hz: float, batch_si
     fault_type, m_f = EXPECTATIONS[expect]
     inception = None if fault_at_s is None or fault_type == "none" else round(fault_at_s * sample_rate_hz)
     case = dict(case_id=path.stem, source_kind="COMTRADE", fault_type=fault_type, m_f=m_f, sample_rate_hz=sample_rate_hz)
-    start = FaultEvent(event=FaultEvent.EVENT_CASE_START, **case)
-    yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(start)))
-    end = 0
-    for batch in comtrade_batches(path, parse_channel_map(channel_map), sample_rate_hz, batch_size,
-                                  on_damage=lambda exc: damage.append(str(exc))):
-        if inception is not None and inception < batch.end_sample:
-            # In stream order: before the batch that holds the inception sample, as the simulator sends it.
-            event = FaultEvent(event=FaultEvent.EVENT_FAULT_INCEPTION, inception_sample=inception, sample=inception,
-                               **case)
-            stamp_ns = batch.stamp_ns + sample_offset_ns(inception - batch.first_sample, batch.sample_rate_hz)
-            for header in (event.header.stamp, event.inception_stamp):
-                header.sec, header.nanosec = split_ns(stamp_ns)
-            yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(event)))
-            inception = None
-        sec, nanosec = split_ns(batch.stamp_ns)
-        data = sv_cdr.encode(stamp_sec=sec, stamp_nanosec=nanosec, frame_id="bus1", sv_id=path.stem, conf_rev=1,
-                             first_sample=batch.first_sample, sample_rate_hz=batch.sample_rate_hz,
-                             quality=batch.quality, v=batch.v, i=batch.i)
-        end = batch.end_sample
-        yield ReplayItem(topics.SAMPLED_VALUES, data, batch.first_sample, batch.n, batch.sample_rate_hz)
-    stop = FaultEvent(event=FaultEvent.EVENT_CASE_END, sample=end, **case)
-    yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(stop)))
+    batches = comtrade_batches(path, parse_channel_map(channel_map), sample_rate_hz, batch_size,
+                               on_damage=lambda exc: damage.append(str(exc)))
+    yield from _case_items(case, batches, inception, sv_id=path.stem)
 
 
 CAPTURES = (".pcapng", ".pcap")
@@ -224,42 +230,21 @@ def capture_items(path: Path, batch_size: int, damage: list[str], fault_at_s: fl
     measured = (n_asdus - len(frames[-1][1].asdus)) / span_s if span_s > 0 else _SV_RATES[0]
     rate = min(_SV_RATES, key=lambda r: abs(r - measured))  # the frames carry no rate in 9-2LE: from their pace
     t_first, first = frames[0][0], frames[0][1].asdus[0].smp_cnt
-    epoch = t_first - round(first * 1e9 / rate)  # the first frame's counter is its smpCnt
-    assembler = SvAssembler(rate, batch_size, epoch_ns=epoch)
+    assembler = SvAssembler(rate, batch_size, epoch_ns=t_first - round(first * 1e9 / rate))  # counter 0 = smpCnt 0
+
+    def batches() -> Iterator[SampleBatch]:
+        for t_ns, frame in frames:
+            for a in frame.asdus:
+                yield from assembler.feed(sv_id=a.sv_id, smp_cnt=[a.smp_cnt], conf_rev=a.conf_rev,
+                                          values=a.values[None, :], quality=a.quality[None, :],
+                                          simulation=frame.simulation, now_ns=t_ns)
+        yield from assembler.flush()
+        damage.extend(assembler.stats.notes)
+
     fault_type, m_f = EXPECTATIONS[expect]
-    inception = (None if fault_at_s is None or fault_type == "none" else first + round(fault_at_s * rate))
+    inception = None if fault_at_s is None or fault_type == "none" else first + round(fault_at_s * rate)
     case = dict(case_id=path.stem, source_kind="PCAP", fault_type=fault_type, m_f=m_f, sample_rate_hz=rate)
-    yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(FaultEvent(event=FaultEvent.EVENT_CASE_START,
-                                                                             **case))))
-    end = 0
-
-    def stream(batches: list) -> Iterator[ReplayItem]:
-        nonlocal inception, end
-        for batch in batches:
-            if inception is not None and inception < batch.end_sample:
-                event = FaultEvent(event=FaultEvent.EVENT_FAULT_INCEPTION, inception_sample=inception,
-                                   sample=inception, **case)
-                stamp_ns = epoch + sample_offset_ns(inception, rate)
-                for header in (event.header.stamp, event.inception_stamp):
-                    header.sec, header.nanosec = split_ns(stamp_ns)
-                yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(event)))
-                inception = None
-            sec, nanosec = split_ns(batch.stamp_ns)
-            data = sv_cdr.encode(stamp_sec=sec, stamp_nanosec=nanosec, frame_id="bus1", sv_id=batch.sv_id,
-                                 conf_rev=batch.conf_rev, first_sample=batch.first_sample, sample_rate_hz=rate,
-                                 quality=batch.quality, v=batch.v, i=batch.i)
-            end = batch.end_sample
-            yield ReplayItem(topics.SAMPLED_VALUES, data, batch.first_sample, batch.n, rate)
-
-    for t_ns, frame in frames:
-        for a in frame.asdus:
-            yield from stream(assembler.feed(sv_id=a.sv_id, smp_cnt=[a.smp_cnt], conf_rev=a.conf_rev,
-                                             values=a.values[None, :], quality=a.quality[None, :],
-                                             simulation=frame.simulation, now_ns=t_ns))
-    yield from stream(assembler.flush())
-    damage += assembler.stats.notes
-    yield ReplayItem(topics.FAULT_EVENTS, bytes(serialize_message(FaultEvent(event=FaultEvent.EVENT_CASE_END,
-                                                                             sample=end, **case))))
+    yield from _case_items(case, batches(), inception)
 
 
 _PARAMETERS: tuple[ParamSpec, ...] = (

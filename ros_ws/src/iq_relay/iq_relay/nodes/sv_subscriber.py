@@ -30,16 +30,16 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
-from iq_common import sv_cdr, topics
+from iq_common import topics
 from iq_common.iec61850 import sv
 from iq_common.iec61850.link import RawLink
 from iq_common.params import ParamSpec, declare
 from iq_common.runtime import run_nodes
 from iq_common.simclock import wall_timer
-from iq_common.timebase import split_ns
 from iq_msgs.msg import SampledValues, StreamProgress
 from iq_common.discovery import NOT_GATING
 from iq_relay.process_bus import SvAssembler
+from iq_relay.stream import SampleBatch, batch_to_cdr
 
 __all__ = ["SvSubscriberNode", "main"]
 
@@ -148,13 +148,9 @@ class SvSubscriberNode(Node):
                 self._smp_synch = a.smp_synch
             self._publish(batches)
 
-    def _publish(self, batches: Sequence[Any]) -> None:
+    def _publish(self, batches: Sequence[SampleBatch]) -> None:
         for b in batches:
-            sec, nanosec = split_ns(b.stamp_ns)
-            self._pub.publish(sv_cdr.encode(
-                stamp_sec=sec, stamp_nanosec=nanosec, frame_id=str(self._p["frame_id"]), sv_id=b.sv_id,
-                conf_rev=b.conf_rev, first_sample=b.first_sample, sample_rate_hz=b.sample_rate_hz,
-                smp_synch=self._smp_synch, quality=b.quality, v=b.v, i=b.i, run_id=b.run_id))
+            self._pub.publish(batch_to_cdr(b, frame_id=str(self._p["frame_id"]), smp_synch=self._smp_synch))
             self.published += 1
 
     # --- reports -------------------------------------------------------------------------------------------
