@@ -127,12 +127,15 @@ class SvPublisherNode(Node):
                 "lateness_us": {"p50": round(float(np.percentile(late, 50)), 1),
                                 "p99": round(float(np.percentile(late, 99)), 1), "max": round(float(late.max()), 1)}}
 
-    def destroy_node(self) -> None:
+    def _stop_wire(self) -> None:
         self._stop.set()
         with self._wake:
             self._wake.notify()
         self._thread.join(timeout=1.0)
         self.link.close()
+
+    def destroy_node(self) -> None:
+        self._stop_wire()  # also without finish() (a node made and destroyed in a test)
         super().destroy_node()
 
     def finish(self) -> None:
@@ -140,11 +143,7 @@ class SvPublisherNode(Node):
         deadline = time.monotonic() + float(self._p["delay_ms"]) / 1e3 + 0.5
         while self._queue and time.monotonic() < deadline:
             time.sleep(0.001)
-        self._stop.set()
-        with self._wake:
-            self._wake.notify()
-        self._thread.join(timeout=1.0)
-        self.link.close()
+        self._stop_wire()
         print(json.dumps({"sv_publisher": self.stats()}), flush=True)
 
 

@@ -162,20 +162,19 @@ class GoosePublisherNode(Node):
                 due = min(b.state.schedule.next_due_ns or now + 10**9 for b in self.blocks.values())
                 self._lock.wait(max(due - time.monotonic_ns(), 0) / 1e9)
 
-    def destroy_node(self) -> None:
+    def _stop_wire(self) -> None:
         self._stop.set()
         with self._lock:
             self._lock.notify()
         self._thread.join(timeout=1.0)
         self.link.close()
+
+    def destroy_node(self) -> None:
+        self._stop_wire()  # also without finish() (a node made and destroyed in a test)
         super().destroy_node()
 
     def finish(self) -> None:
-        self._stop.set()
-        with self._lock:
-            self._lock.notify()
-        self._thread.join(timeout=1.0)
-        self.link.close()
+        self._stop_wire()
         print(f'{{"goose_publisher": {{"messages": {self.sent}, "state_changes": '
               f'{sum(b.state.changes for b in self.blocks.values())}}}}}', flush=True)
 

@@ -55,18 +55,19 @@ class PcapRecorderNode(Node):
             ethertype = frame[16:18] if frame[12:14] == b"\x81\x00" else frame[12:14]
             self.frames["sv" if ethertype == b"\x88\xba" else "goose"] += 1
 
-    def destroy_node(self) -> None:
+    def _stop_wire(self) -> None:
         self._stop.set()
         self._thread.join(timeout=1.0)
         self.link.close()
+
+    def destroy_node(self) -> None:
+        self._stop_wire()  # also without finish() (a node made and destroyed in a test)
         super().destroy_node()
 
     def finish(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
+        self._stop_wire()
         if self.writer is not None:
             self.writer.close()
-        self.link.close()
         print(json.dumps({"pcap_recorder": dict(self.frames)}), flush=True)
 
 
