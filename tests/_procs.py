@@ -8,6 +8,7 @@ import subprocess
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 from typing import TypeVar
 
 from iq_common.domains import claim_domain
@@ -88,3 +89,38 @@ def netns_up(made: "T") -> Iterator["T"]:
     finally:
         made.down()
     assert made.ns not in ip("netns", "list").stdout
+
+
+class HostLink:
+    """A network namespace (a second host) joined to the root namespace by a veth pair, both ends up, with a
+    /30 of the private range on it; the names carry the pid, so two test sessions at once do not meet
+    (interface names are at most 15 characters)."""
+
+    def __init__(self, name: str, subnet: int) -> None:
+        pid = os.getpid()
+        self.ns, self.host_if, self.ns_if = f"iq{name}{pid}", f"iqh{name[0]}{pid}", f"iq{name[0]}{pid}"
+        n = pid % 250 + 1
+        self.host_addr, self.ns_addr = f"10.{subnet}.{n}.1", f"10.{subnet}.{n}.2"
+
+    def up(self) -> None:
+        steps = [("netns", "add", self.ns),
+                 ("link", "add", self.host_if, "type", "veth", "peer", "name", self.ns_if),
+                 ("link", "set", self.ns_if, "netns", self.ns),
+                 ("addr", "add", f"{self.host_addr}/30", "dev", self.host_if),
+                 ("link", "set", self.host_if, "up"),
+                 ("-n", self.ns, "addr", "add", f"{self.ns_addr}/30", "dev", self.ns_if),
+                 ("-n", self.ns, "link", "set", self.ns_if, "up"),
+                 ("-n", self.ns, "link", "set", "lo", "up"),
+                 # Multicast (DDS discovery, 239.255.0.1) leaves the namespace by the link.
+                 ("-n", self.ns, "route", "add", "224.0.0.0/4", "dev", self.ns_if)]
+        for step in steps:
+            done = ip(*step)
+            assert done.returncode == 0, f"ip {' '.join(step)}: {done.stderr.strip()}"
+
+    def down(self) -> None:
+        ip("link", "del", self.host_if)  # deletes both ends
+        ip("netns", "del", self.ns)
+
+    def host_bytes(self, direction: str) -> int:
+        """Bytes the root namespace's end has sent ("tx") or received ("rx")."""
+        return int(Path(f"/sys/class/net/{self.host_if}/statistics/{direction}_bytes").read_text())

@@ -14,7 +14,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import os
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -23,11 +22,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from _procs import bag_trips, ip, netns_up, own_domain
+from _procs import HostLink, bag_trips, netns_up, own_domain
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-MU_ADDR, IED_ADDR = "10.232.{n}.1", "10.232.{n}.2"
 IED_SIDE = ("iq_relay.nodes.sv_subscriber", "iq_relay.nodes.relay", "iq_relay.nodes.goose_publisher")
 RUN = """
 import json, sys
@@ -38,37 +36,9 @@ sys.exit(run(specs, False))
 """
 
 
-class Bus:
-    """The IED's namespace and the veth pair to it, both ends up (the process bus and DDS share the link)."""
-
-    def __init__(self) -> None:
-        pid = os.getpid()
-        self.ns, self.mu_if, self.ied_if = f"iqied{pid}", f"iqmu{pid}", f"iqied{pid}"[:15]
-        n = pid % 250 + 1
-        self.mu_addr, self.ied_addr = MU_ADDR.format(n=n), IED_ADDR.format(n=n)
-
-    def up(self) -> None:
-        for step in [("netns", "add", self.ns),
-                     ("link", "add", self.mu_if, "type", "veth", "peer", "name", self.ied_if),
-                     ("link", "set", self.ied_if, "netns", self.ns),
-                     ("addr", "add", f"{self.mu_addr}/30", "dev", self.mu_if), ("link", "set", self.mu_if, "up"),
-                     ("-n", self.ns, "addr", "add", f"{self.ied_addr}/30", "dev", self.ied_if),
-                     ("-n", self.ns, "link", "set", self.ied_if, "up"), ("-n", self.ns, "link", "set", "lo", "up"),
-                     ("-n", self.ns, "route", "add", "224.0.0.0/4", "dev", self.ied_if)]:
-            done = ip(*step)
-            assert done.returncode == 0, f"ip {' '.join(step)}: {done.stderr.strip()}"
-
-    def down(self) -> None:
-        ip("link", "del", self.mu_if)
-        ip("netns", "del", self.ns)
-
-    def rx_bytes(self) -> int:
-        return int(Path(f"/sys/class/net/{self.mu_if}/statistics/rx_bytes").read_text())
-
-
 @pytest.fixture
-def bus() -> Iterator[Bus]:
-    yield from netns_up(Bus())
+def bus() -> Iterator[HostLink]:
+    yield from netns_up(HostLink("ied", 232))  # the root namespace is the merging unit
 
 
 def _dds(domain: str, peer: str) -> dict[str, str]:
@@ -76,7 +46,7 @@ def _dds(domain: str, peer: str) -> dict[str, str]:
             "ROS_STATIC_PEERS": peer}
 
 
-def test_merging_unit_and_ied_on_two_hosts_close_the_loop_over_the_wire(bus: Bus, tmp_path: Path) -> None:
+def test_merging_unit_and_ied_on_two_hosts_close_the_loop_over_the_wire(bus: HostLink, tmp_path: Path) -> None:
     from iq_common.runs import new_run_id
     from iq_lab.graph import build_parser, default_graph, set_process_bus_args
     from iq_relay.settings_file import DEFAULT_RELAYS_FILE, load_relays
@@ -99,15 +69,15 @@ def test_merging_unit_and_ied_on_two_hosts_close_the_loop_over_the_wire(bus: Bus
         params = dict(n.params)
         for key in ("interface", "goose_interface"):
             if params.get(key) == "x":
-                params[key] = bus.ied_if if side else bus.mu_if
+                params[key] = bus.ns_if if side else bus.host_if
         # The IED side runs until it is stopped: its input node stands for its end (run() ends with such nodes).
         ends = n.ends_run or n.module == "iq_relay.nodes.sv_subscriber"
         (ied if side else mu).append(dataclasses.asdict(dataclasses.replace(n, params=params, ends_run=ends)))
     with own_domain() as env:
         domain = env["ROS_DOMAIN_ID"]
-        ied_env = {**env, **_dds(domain, bus.mu_addr)}
-        mu_env = {**env, **_dds(domain, bus.ied_addr)}
-        received_before = bus.rx_bytes()
+        ied_env = {**env, **_dds(domain, bus.host_addr)}
+        mu_env = {**env, **_dds(domain, bus.ns_addr)}
+        received_before = bus.host_bytes("rx")
         ied_proc = subprocess.Popen(["ip", "netns", "exec", bus.ns, sys.executable, "-c", RUN, json.dumps(ied)],
                                     env=ied_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
@@ -118,7 +88,7 @@ def test_merging_unit_and_ied_on_two_hosts_close_the_loop_over_the_wire(bus: Bus
             ied_out, ied_err = ied_proc.communicate(timeout=60)
     assert done.returncode == 0, done.stderr[-2000:] + "\nIED side:\n" + ied_err[-3000:]
     # The GOOSE came back over the link (the MU end received more than DDS alone would send: SV is outbound).
-    assert bus.rx_bytes() > received_before
+    assert bus.host_bytes("rx") > received_before
     stream = next(json.loads(line)["sv_subscriber"] for line in ied_out.splitlines()
                   if line.startswith('{"sv_subscriber"'))
     assert stream["asdus"] == 12000 and stream["gaps"] == stream["duplicates"] == 0, (stream, ied_err[-2000:])

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from _procs import bag_trips as _trips, ip as _ip, netns_up, own_domain
+from _procs import HostLink, bag_trips as _trips, netns_up, own_domain
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -29,9 +29,6 @@ ROOT = Path(__file__).resolve().parents[1]
 INSTALL = ROOT / "ros_ws" / "install"
 VENV = ROOT / ".venv"
 RELAY_SIDE = ("iq_msgs", "iq_common", "iq_relay")  # what an IED host installs (README, Layout)
-# A /30 of the private range for the link; the namespace's name and the ends' names carry the pid, so two
-# test sessions at once do not meet (interface names are at most 15 characters).
-HOST_ADDR, RELAY_ADDR = "10.231.{n}.1", "10.231.{n}.2"
 
 
 def _verdicts(out_dir: Path) -> list[tuple]:
@@ -42,41 +39,9 @@ def _verdicts(out_dir: Path) -> list[tuple]:
 
 
 
-class Link:
-    """A network namespace joined to the root namespace by a veth pair, both ends up."""
-
-    def __init__(self) -> None:
-        pid = os.getpid()
-        self.ns, self.host_if, self.relay_if = f"iqrelay{pid}", f"iqh{pid}", f"iqr{pid}"
-        n = pid % 250 + 1
-        self.host_addr, self.relay_addr = HOST_ADDR.format(n=n), RELAY_ADDR.format(n=n)
-
-    def up(self) -> None:
-        steps = [("netns", "add", self.ns),
-                 ("link", "add", self.host_if, "type", "veth", "peer", "name", self.relay_if),
-                 ("link", "set", self.relay_if, "netns", self.ns),
-                 ("addr", "add", f"{self.host_addr}/30", "dev", self.host_if),
-                 ("link", "set", self.host_if, "up"),
-                 ("-n", self.ns, "addr", "add", f"{self.relay_addr}/30", "dev", self.relay_if),
-                 ("-n", self.ns, "link", "set", self.relay_if, "up"),
-                 ("-n", self.ns, "link", "set", "lo", "up"),
-                 # Multicast (DDS discovery, 239.255.0.1) leaves the namespace by the link.
-                 ("-n", self.ns, "route", "add", "224.0.0.0/4", "dev", self.relay_if)]
-        for step in steps:
-            done = _ip(*step)
-            assert done.returncode == 0, f"ip {' '.join(step)}: {done.stderr.strip()}"
-
-    def down(self) -> None:
-        _ip("link", "del", self.host_if)  # deletes both ends
-        _ip("netns", "del", self.ns)
-
-    def tx_bytes(self) -> int:
-        return int(Path(f"/sys/class/net/{self.host_if}/statistics/tx_bytes").read_text())
-
-
 @pytest.fixture
-def link() -> Iterator[Link]:
-    yield from netns_up(Link())
+def link() -> Iterator[HostLink]:
+    yield from netns_up(HostLink("relay", 231))
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +88,7 @@ def _dds_env(domain: str, peer: str) -> dict[str, str]:
             "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "ROS_STATIC_PEERS": peer, "PYTHONUNBUFFERED": "1"}
 
 
-def _relay_host_cmd(link: Link, install: Path, env: dict[str, str], *argv: str) -> list[str]:
+def _relay_host_cmd(link: HostLink, install: Path, env: dict[str, str], *argv: str) -> list[str]:
     """argv run in the namespace with the relay install's environment only (none of this session's)."""
     exports = " ".join(f"{k}={v}" for k, v in env.items())
     script = (f'export AMENT_PREFIX_PATH="{VENV}" PATH="{VENV}/bin:/usr/bin:/bin" {exports}; '
@@ -146,7 +111,7 @@ sys.exit(run([dataclasses.replace(n, params={**n.params, "run_id": run_id, "use_
 
 
 def test_relays_on_a_host_without_the_simulator_decide_over_the_link_as_on_localhost(
-        link: Link, relay_install: Path, live_run: Path, tmp_path: Path) -> None:
+        link: HostLink, relay_install: Path, live_run: Path, tmp_path: Path) -> None:
     import argparse
 
     from iq_common.runs import new_run_id
@@ -165,7 +130,7 @@ def test_relays_on_a_host_without_the_simulator_decide_over_the_link_as_on_local
                 assert f"No module named '{module}'" in done.stderr
 
         run_id, out = new_run_id(), tmp_path / "relay_host"
-        sent_before = link.tx_bytes()
+        sent_before = link.host_bytes("tx")
         relays = subprocess.Popen(_relay_host_cmd(link, relay_install, relay_env, "python", "-c", CONSUMERS,
                                                   str(out), run_id),
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
@@ -174,7 +139,7 @@ def test_relays_on_a_host_without_the_simulator_decide_over_the_link_as_on_local
             lockstep_consumers=consumers(argparse.Namespace(record=True)), channel_map="", sample_rate_hz=5000.0,
             batch_samples=0))
         source = subprocess.Popen([sys.executable, "-m", replay.module, *replay.ros_args()],
-                                  env={**session_env, **_dds_env(domain, link.relay_addr)},
+                                  env={**session_env, **_dds_env(domain, link.ns_addr)},
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
         try:
             relay_out, relay_err = relays.communicate(timeout=90)
@@ -187,7 +152,7 @@ def test_relays_on_a_host_without_the_simulator_decide_over_the_link_as_on_local
     assert relays.returncode == 0, relay_err[-3000:]
     assert source.returncode == 0, source_err[-3000:]
     # The stream went through the link: more bytes than the bag's samples (0.4 s × 5 kHz × 6 × 8 bytes).
-    sent = link.tx_bytes() - sent_before
+    sent = link.host_bytes("tx") - sent_before
     assert sent > 0.4 * 5000 * 6 * 8, sent
     # The same decisions as the live run's relays on this host, to the sample, and the same verdicts.
     assert _trips(out / "bag") == _trips(live_run / "bag")
