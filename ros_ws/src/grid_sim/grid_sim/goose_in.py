@@ -22,7 +22,6 @@ No ROS import: the grid_sim node and the tests use it; `GooseInput` reads it fro
 
 from __future__ import annotations
 
-import threading
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -122,7 +121,7 @@ class GooseInput:
     """
 
     def __init__(self, interface: str, listener: GooseTripListener, now_ns: Callable[[], int], log: Any) -> None:
-        from iq_common.iec61850.link import RawLink  # a raw socket: only where GOOSE is switched on
+        from iq_common.iec61850.link import LinkWorker, RawLink  # a raw socket: only where GOOSE is on
 
         self.listener = listener
         self._now_ns = now_ns
@@ -132,9 +131,8 @@ class GooseInput:
         self.malformed = 0
         self.received = 0
         self.link = RawLink(interface, ethertypes=(0x88B8,))
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="goose_receive", daemon=True)
-        self._thread.start()
+        self.wire = LinkWorker(self.link, self._run, "goose_receive")
+        self.wire.start()
 
     def _say(self, kind: str, text: str) -> None:
         if kind not in self._said:
@@ -144,7 +142,7 @@ class GooseInput:
     def _run(self) -> None:
         from iq_common.iec61850.goose import GooseDecodeError, decode_goose
 
-        while not self._stop.is_set():
+        while not self.wire.stopping:
             got = self.link.recv(0.01)
             if got is None:
                 continue
@@ -168,6 +166,4 @@ class GooseInput:
         return out
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
-        self.link.close()
+        self.wire.stop()

@@ -30,7 +30,7 @@ from grid_sim.merging_unit import DueFrame, MergingUnit
 from iq_common import sv_cdr, topics
 from iq_common.discovery import NOT_GATING
 from iq_common.iec61850 import sv
-from iq_common.iec61850.link import RawLink
+from iq_common.iec61850.link import LinkWorker, RawLink
 from iq_common.params import ParamSpec, declare
 from iq_common.runs import RunFilter
 from iq_common.runtime import run_nodes
@@ -75,11 +75,10 @@ class SvPublisherNode(Node):
         self._conf_rev: int | None = None
         self._queue: deque[DueFrame] = deque()
         self._wake = threading.Condition()
-        self._stop = threading.Event()
         self.sent = 0
         self.lateness_ns: list[int] = []
-        self._thread = threading.Thread(target=self._send, name="sv_send", daemon=True)
-        self._thread.start()
+        self.wire = LinkWorker(self.link, self._send, "sv_send", wake=self._notify)
+        self.wire.start()
         self.create_subscription(SampledValues, topics.SAMPLED_VALUES, self._on_batch, topics.SAMPLED_VALUES_QOS,
                                  raw=True)
         self._ready_pub = self.create_publisher(StreamProgress, topics.STREAM_PROGRESS, topics.EVENTS_QOS)
@@ -107,11 +106,11 @@ class SvPublisherNode(Node):
             self._wake.notify()
 
     def _send(self) -> None:
-        while not self._stop.is_set():
+        while not self.wire.stopping:
             with self._wake:
-                while not self._queue and not self._stop.is_set():
+                while not self._queue and not self.wire.stopping:
                     self._wake.wait(0.05)
-                if self._stop.is_set():
+                if self.wire.stopping:
                     return
                 item = self._queue.popleft()
             wait = item.due_ns - time.monotonic_ns()
@@ -127,15 +126,12 @@ class SvPublisherNode(Node):
                 "lateness_us": {"p50": round(float(np.percentile(late, 50)), 1),
                                 "p99": round(float(np.percentile(late, 99)), 1), "max": round(float(late.max()), 1)}}
 
-    def _stop_wire(self) -> None:
-        self._stop.set()
+    def _notify(self) -> None:
         with self._wake:
             self._wake.notify()
-        self._thread.join(timeout=1.0)
-        self.link.close()
 
     def destroy_node(self) -> None:
-        self._stop_wire()  # also without finish() (a node made and destroyed in a test)
+        self.wire.stop()  # also without finish() (a node made and destroyed in a test)
         super().destroy_node()
 
     def finish(self) -> None:
@@ -143,7 +139,7 @@ class SvPublisherNode(Node):
         deadline = time.monotonic() + float(self._p["delay_ms"]) / 1e3 + 0.5
         while self._queue and time.monotonic() < deadline:
             time.sleep(0.001)
-        self._stop_wire()
+        self.wire.stop()
         print(json.dumps({"sv_publisher": self.stats()}), flush=True)
 
 

@@ -24,14 +24,15 @@ import ctypes
 import select
 import socket
 import struct
+import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from types import TracebackType
 
 from iq_common.errors import LabError
 from iq_common.iec61850._frame import ETHERTYPE_GOOSE, ETHERTYPE_SV, ETHERTYPE_VLAN as _ETHERTYPE_VLAN
 
-__all__ = ["RawLinkError", "RawLink", "ETHERTYPE_SV", "ETHERTYPE_GOOSE"]
+__all__ = ["RawLinkError", "RawLink", "LinkWorker", "ETHERTYPE_SV", "ETHERTYPE_GOOSE"]
 
 _ETH_P_ALL = 0x0003
 # Linux constants (include/uapi/asm-generic/socket.h, linux/if_packet.h); Python's socket module lacks them.
@@ -181,3 +182,31 @@ class RawLink:
 
     def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         self.close()
+
+
+class LinkWorker:
+    """A node's thread on a raw link: `start()` it, read `stopping` in its loop; `stop()` (from finish and
+    from destroy_node, once or twice) sets it, wakes the thread if it waits on a condition of its own, joins
+    it and closes the link."""
+
+    def __init__(self, link: RawLink, target: Callable[[], None], name: str,
+                 wake: Callable[[], None] | None = None) -> None:
+        self.link = link
+        self._event = threading.Event()
+        self._wake = wake
+        self._thread = threading.Thread(target=target, name=name, daemon=True)
+
+    @property
+    def stopping(self) -> bool:
+        return self._event.is_set()
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._event.set()
+        if self._wake is not None:
+            self._wake()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
+        self.link.close()

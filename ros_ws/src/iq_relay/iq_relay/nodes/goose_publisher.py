@@ -29,7 +29,7 @@ from iq_common import topics
 from iq_common.discovery import NOT_GATING
 from iq_common.iec61850.goose import (CLOCK_NOT_SYNCHRONIZED, LEAP_SECONDS_KNOWN, GooseConfig, GooseEncoder,
                                       RetransmitSchedule)
-from iq_common.iec61850.link import RawLink
+from iq_common.iec61850.link import LinkWorker, RawLink
 from iq_common.iec61850.trip_blocks import (HEALTH_ALARM, HEALTH_OK, HEALTH_WARNING, TripBlock, block_entry,
                                             parse_blocks)
 from iq_common.params import ParamSpec, declare
@@ -99,9 +99,8 @@ class GoosePublisherNode(Node):
         with self._lock:
             for blk in self.blocks.values():
                 self._send(blk, blk.state.first(time.monotonic_ns()))
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._repeat, name="goose_repeat", daemon=True)
-        self._thread.start()
+        self.wire = LinkWorker(self.link, self._repeat, "goose_repeat", wake=self._wake)
+        self.wire.start()
         self.create_subscription(Trip, topics.TRIPS, lambda m: self._on_trip(m, False), topics.EVENTS_QOS)
         self.create_subscription(Trip, topics.TEST_TRIPS, lambda m: self._on_trip(m, True), topics.EVENTS_QOS)
         self.create_subscription(RelayState, topics.RELAY_STATE, self._on_state, topics.STATE_QOS)
@@ -155,26 +154,23 @@ class GoosePublisherNode(Node):
 
     def _repeat(self) -> None:
         with self._lock:
-            while not self._stop.is_set():
+            while not self.wire.stopping:
                 now = time.monotonic_ns()
                 for blk in self.blocks.values():
                     self._send(blk, blk.state.repeat_if_due(now))
                 due = min(b.state.schedule.next_due_ns or now + 10**9 for b in self.blocks.values())
                 self._lock.wait(max(due - time.monotonic_ns(), 0) / 1e9)
 
-    def _stop_wire(self) -> None:
-        self._stop.set()
+    def _wake(self) -> None:
         with self._lock:
             self._lock.notify()
-        self._thread.join(timeout=1.0)
-        self.link.close()
 
     def destroy_node(self) -> None:
-        self._stop_wire()  # also without finish() (a node made and destroyed in a test)
+        self.wire.stop()  # also without finish() (a node made and destroyed in a test)
         super().destroy_node()
 
     def finish(self) -> None:
-        self._stop_wire()
+        self.wire.stop()
         print(f'{{"goose_publisher": {{"messages": {self.sent}, "state_changes": '
               f'{sum(b.state.changes for b in self.blocks.values())}}}}}', flush=True)
 

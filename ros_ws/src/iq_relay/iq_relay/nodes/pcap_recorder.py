@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import json
 import sys
-import threading
 from collections import Counter
 from collections.abc import Sequence
 from typing import Any
 
 from rclpy.node import Node
 
-from iq_common.iec61850.link import ETHERTYPE_GOOSE, ETHERTYPE_SV, RawLink
+from iq_common.iec61850.link import ETHERTYPE_GOOSE, ETHERTYPE_SV, LinkWorker, RawLink
 from iq_common.iec61850.pcap import PcapngWriter
 from iq_common.params import ParamSpec, declare
 from iq_common.runtime import run_nodes
@@ -39,12 +38,11 @@ class PcapRecorderNode(Node):
         self.path = str(p["path"])
         self.writer: PcapngWriter | None = None  # opened with the first frame
         self.frames: Counter[str] = Counter()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._record, name="pcap_record", daemon=True)
-        self._thread.start()
+        self.wire = LinkWorker(self.link, self._record, "pcap_record")
+        self.wire.start()
 
     def _record(self) -> None:
-        while not self._stop.is_set():
+        while not self.wire.stopping:
             got = self.link.recv(0.05)
             if got is None:
                 continue
@@ -55,17 +53,12 @@ class PcapRecorderNode(Node):
             ethertype = frame[16:18] if frame[12:14] == b"\x81\x00" else frame[12:14]
             self.frames["sv" if ethertype == b"\x88\xba" else "goose"] += 1
 
-    def _stop_wire(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
-        self.link.close()
-
     def destroy_node(self) -> None:
-        self._stop_wire()  # also without finish() (a node made and destroyed in a test)
+        self.wire.stop()  # also without finish() (a node made and destroyed in a test)
         super().destroy_node()
 
     def finish(self) -> None:
-        self._stop_wire()
+        self.wire.stop()
         if self.writer is not None:
             self.writer.close()
         print(json.dumps({"pcap_recorder": dict(self.frames)}), flush=True)

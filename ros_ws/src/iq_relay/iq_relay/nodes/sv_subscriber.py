@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import sys
-import threading
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -32,7 +31,7 @@ from rclpy.node import Node
 
 from iq_common import topics
 from iq_common.iec61850 import sv
-from iq_common.iec61850.link import RawLink
+from iq_common.iec61850.link import LinkWorker, RawLink
 from iq_common.params import ParamSpec, declare
 from iq_common.runtime import run_nodes
 from iq_common.simclock import wall_timer
@@ -85,9 +84,8 @@ class SvSubscriberNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._ready_pub = self.create_publisher(StreamProgress, topics.STREAM_PROGRESS, topics.EVENTS_QOS)
         self.link = RawLink(str(p["interface"]), ethertypes=(0x88BA,))  # a LabError naming the interface
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._receive, name="sv_receive", daemon=True)
-        self._thread.start()
+        self.wire = LinkWorker(self.link, self._receive, "sv_receive")
+        self.wire.start()
         wall_timer(self, 1.0, self._diagnose)
         wall_timer(self, 0.05, self._announce)
 
@@ -120,7 +118,7 @@ class SvSubscriberNode(Node):
     def _receive(self) -> None:
         flush_ns = round(float(self._p["flush_after_ms"]) * 1e6)
         last_ns = 0
-        while not self._stop.is_set():
+        while not self.wire.stopping:
             got = self.link.recv(0.001)
             if got is None:
                 if self.assembler.pending and time.time_ns() - last_ns > flush_ns:
@@ -172,21 +170,14 @@ class SvSubscriberNode(Node):
                                   values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         self._diag_pub.publish(DiagnosticArray(status=[status]))
 
-    def _stop_wire(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout=1.0)
-
     def destroy_node(self) -> None:
         # The wire's thread publishes: it ends before the publisher does (also without finish(), as in tests).
-        self._stop_wire()
-        self.link.close()
+        self.wire.stop()
         super().destroy_node()
 
     def finish(self) -> None:
-        self._stop_wire()
+        self.wire.stop()
         self._publish(self.assembler.flush())
-        self.link.close()
         st = self.assembler.stats
         lag = np.array(self.lag_ns or [0]) / 1e3
         print(json.dumps({"sv_subscriber": {
