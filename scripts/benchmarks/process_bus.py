@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 from _procs import own_domain  # noqa: E402
 from iq_common.iec61850 import sv  # noqa: E402
 from iq_common.iec61850.goose import decode_goose  # noqa: E402
+from iq_common.iec61850.link import ETHERTYPE_SV, ethertype_of  # noqa: E402
 from iq_common.iec61850.pcap import read_frames  # noqa: E402
 from iq_common.iec61850.trip_blocks import trip_block  # noqa: E402
 
@@ -54,8 +55,7 @@ def _one_run(out: Path, args: argparse.Namespace) -> dict:
         raise SystemExit(f"process-bus: the run failed:\n{done.stderr[-3000:]}")
     sv_t, goose = [], []
     for f in read_frames(pcap):
-        ethertype = f.frame[16:18] if f.frame[12:14] == b"\x81\x00" else f.frame[12:14]
-        if ethertype == b"\x88\xba":
+        if ethertype_of(f.frame) == ETHERTYPE_SV:
             frame = sv.decode_sv(f.frame)
             sv_t += [f.t_ns] * len(frame.asdus)
         else:

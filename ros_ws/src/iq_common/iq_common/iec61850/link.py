@@ -32,7 +32,7 @@ from types import TracebackType
 from iq_common.errors import LabError
 from iq_common.iec61850._frame import ETHERTYPE_GOOSE, ETHERTYPE_SV, ETHERTYPE_VLAN as _ETHERTYPE_VLAN
 
-__all__ = ["RawLinkError", "RawLink", "LinkWorker", "ETHERTYPE_SV", "ETHERTYPE_GOOSE"]
+__all__ = ["RawLinkError", "RawLink", "LinkWorker", "ethertype_of", "ETHERTYPE_SV", "ETHERTYPE_GOOSE"]
 
 _ETH_P_ALL = 0x0003
 # Linux constants (include/uapi/asm-generic/socket.h, linux/if_packet.h); Python's socket module lacks them.
@@ -48,6 +48,15 @@ _TIMESPEC = struct.Struct("=qq")
 _ANCILLARY = socket.CMSG_SPACE(_TIMESPEC.size) + socket.CMSG_SPACE(_AUXDATA.size)
 _MAX_RECV = 65536
 _RCVBUF = 4 << 20  # 1 s of 4000 frames/s with room; the kernel caps it at net.core.rmem_max
+
+
+def ethertype_of(frame: bytes) -> int:
+    """A frame's EtherType (at least 14 bytes: destination, source, type), the one under an 802.1Q tag if
+    it has one."""
+    ethertype = (frame[12] << 8) | frame[13]
+    if ethertype == _ETHERTYPE_VLAN and len(frame) >= 18:
+        ethertype = (frame[16] << 8) | frame[17]
+    return ethertype
 
 
 class RawLinkError(LabError, OSError):
@@ -167,10 +176,7 @@ class RawLink:
             return (time.time_ns() if t_ns is None else t_ns), data
 
     def _selected(self, frame: bytes) -> bool:
-        ethertype = (frame[12] << 8) | frame[13]
-        if ethertype == _ETHERTYPE_VLAN and len(frame) >= 18:
-            ethertype = (frame[16] << 8) | frame[17]
-        return ethertype in self._wanted
+        return ethertype_of(frame) in self._wanted
 
     def close(self) -> None:
         if self._sock is not None:

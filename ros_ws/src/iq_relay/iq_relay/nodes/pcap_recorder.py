@@ -16,7 +16,7 @@ from typing import Any
 
 from rclpy.node import Node
 
-from iq_common.iec61850.link import ETHERTYPE_GOOSE, ETHERTYPE_SV, LinkWorker, RawLink
+from iq_common.iec61850.link import ETHERTYPE_GOOSE, ETHERTYPE_SV, LinkWorker, RawLink, ethertype_of
 from iq_common.iec61850.pcap import PcapngWriter
 from iq_common.params import ParamSpec, declare
 from iq_common.runtime import run_nodes
@@ -50,8 +50,7 @@ class PcapRecorderNode(Node):
             if self.writer is None:
                 self.writer = PcapngWriter(self.path)
             self.writer.write(frame, t_ns, interface=self.interface)
-            ethertype = frame[16:18] if frame[12:14] == b"\x81\x00" else frame[12:14]
-            self.frames["sv" if ethertype == b"\x88\xba" else "goose"] += 1
+            self.frames["sv" if ethertype_of(frame) == ETHERTYPE_SV else "goose"] += 1
 
     def destroy_node(self) -> None:
         self.wire.stop()  # also without finish() (a node made and destroyed in a test)

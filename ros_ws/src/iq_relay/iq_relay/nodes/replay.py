@@ -207,13 +207,13 @@ def capture_items(path: Path, batch_size: int, damage: list[str], fault_at_s: fl
     clock: the first frame's sample is its smpCnt, its time the capture's. One case; its inception at
     fault_at_s (s after the first frame), its truth `expect` as for COMTRADE."""
     from iq_common.iec61850 import sv
+    from iq_common.iec61850.link import ETHERTYPE_SV, ethertype_of
     from iq_common.iec61850.pcap import read_frames
     from iq_relay.process_bus import SvAssembler
 
     frames = []
     for captured in read_frames(path, on_warning=lambda w: damage.append(str(w))):
-        ethertype = captured.frame[16:18] if captured.frame[12:14] == b"\x81\x00" else captured.frame[12:14]
-        if ethertype != b"\x88\xba" or captured.t_ns is None:
+        if len(captured.frame) < 14 or ethertype_of(captured.frame) != ETHERTYPE_SV or captured.t_ns is None:
             continue
         try:
             frame = sv.decode_sv(captured.frame)
