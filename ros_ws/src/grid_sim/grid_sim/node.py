@@ -20,7 +20,6 @@ Wiring only, around `grid_sim.emt.Simulator`:
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections.abc import Sequence
@@ -28,6 +27,7 @@ from typing import Any
 
 from rclpy.node import Node
 
+from iq_common.jsonline import emit
 from iq_common import sv_cdr, topics
 from grid_sim.emt import Scenario, ScenarioError, Simulator
 from iq_common.pacing import StreamPacer, lateness_stats
@@ -254,7 +254,7 @@ class GridSimNode(Node):
         self.get_logger().info(f"published {self._sent_batches} batches ({self._sim.next_sample} samples)"
                                + (f", {self.late_trips} late trips" if self.late_trips else ""))
         if self._p["pacing"] == "realtime":
-            print(json.dumps({"node": self.get_name(), "departures": self.departure_stats()}), flush=True)
+            emit({"node": self.get_name(), "departures": self.departure_stats()})
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -15,7 +15,6 @@ scripts/bench process-bus).
 
 from __future__ import annotations
 
-import json
 import sys
 import threading
 import time
@@ -27,6 +26,7 @@ import numpy as np
 from rclpy.node import Node
 
 from grid_sim.merging_unit import DueFrame, MergingUnit
+from iq_common.jsonline import emit
 from iq_common import sv_cdr, topics
 from iq_common.discovery import NOT_GATING
 from iq_common.iec61850 import sv
@@ -140,7 +140,7 @@ class SvPublisherNode(Node):
         while self._queue and time.monotonic() < deadline:
             time.sleep(0.001)
         self.wire.stop()
-        print(json.dumps({"sv_publisher": self.stats()}), flush=True)
+        emit({"sv_publisher": self.stats()})
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -10,7 +10,6 @@ the first failing code. No ROS import.
 from __future__ import annotations
 
 import ctypes
-import json
 import os
 import signal
 import subprocess
@@ -18,6 +17,8 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+
+from iq_common.jsonline import emit
 
 __all__ = ["ProcessSpec", "supervise", "interruptible"]
 
@@ -116,13 +117,13 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
         if report_cpu:
             for n in procs:
                 used = cpu.get(n, 0.0)
-                print(json.dumps({"node": n, "cpu_s": round(used, 2), "wall_s": round(wall_s, 2),
-                                  "cpu_pct_of_one_core": round(100.0 * used / wall_s, 1)}), flush=True)
+                emit({"node": n, "cpu_s": round(used, 2), "wall_s": round(wall_s, 2),
+                      "cpu_pct_of_one_core": round(100.0 * used / wall_s, 1)})
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
     if restarts:
-        print(json.dumps({"supervisor_restarts": restarts}), flush=True)
+        emit({"supervisor_restarts": restarts})
     codes = {n: p.returncode for n, p in procs.items()}
     bad = {n: c for n, c in codes.items() if c not in (0, EXIT_INTERRUPTED, -signal.SIGTERM)}
     if bad:

@@ -7,13 +7,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Sequence
 
 from rclpy.node import Node
 
+from iq_common.jsonline import emit
 from iq_common import topics
 from iq_common.runtime import run_nodes
 from iq_msgs.msg import SampledValues
@@ -56,8 +56,8 @@ class SampledValuesMonitor(Node):
         return self.batches > 0 and time.monotonic() - self._last_arrival > self._idle_timeout_s
 
     def finish(self) -> None:
-        print(json.dumps({"received_batches": self.batches, "samples": self.samples,
-                          "rejected": self.rejected, "discontinuities": self.discontinuities}), flush=True)
+        emit({"received_batches": self.batches, "samples": self.samples,
+              "rejected": self.rejected, "discontinuities": self.discontinuities})
 
 
 def main(argv: Sequence[str] | None = None) -> int:

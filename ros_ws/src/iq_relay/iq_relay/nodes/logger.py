@@ -10,7 +10,6 @@ trips.
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
@@ -20,6 +19,7 @@ from typing import Any
 
 from rclpy.node import Node
 
+from iq_common.jsonline import emit
 from iq_common import topics
 from iq_common.discovery import NOT_GATING, ReadyGate
 from iq_common.params import ParamSpec, declare
@@ -281,7 +281,7 @@ class ComparisonLogger(Node):
             self.outages.append({"case_id": "", "relay": relay, "last_sample_before": sample, "first_sample_after": None})
         if self.outages:
             write_json(self.out_dir / "outages.json", self.outages)
-            print(json.dumps({"outages": self.outages}), flush=True)
+            emit({"outages": self.outages})
 
 
 def main(argv: Sequence[str] | None = None) -> int:

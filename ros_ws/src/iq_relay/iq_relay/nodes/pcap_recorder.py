@@ -8,7 +8,6 @@ read it. At the end: one JSON line with the frames written per EtherType.
 
 from __future__ import annotations
 
-import json
 import sys
 from collections import Counter
 from collections.abc import Sequence
@@ -16,6 +15,7 @@ from typing import Any
 
 from rclpy.node import Node
 
+from iq_common.jsonline import emit
 from iq_common.iec61850.link import ETHERTYPE_GOOSE, ETHERTYPE_SV, LinkWorker, RawLink, ethertype_of
 from iq_common.iec61850.pcap import PcapngWriter
 from iq_common.params import ParamSpec, declare
@@ -60,7 +60,7 @@ class PcapRecorderNode(Node):
         self.wire.stop()
         if self.writer is not None:
             self.writer.close()
-        print(json.dumps({"pcap_recorder": dict(self.frames)}), flush=True)
+        emit({"pcap_recorder": dict(self.frames)})
 
 
 def main(argv: Sequence[str] | None = None) -> int:

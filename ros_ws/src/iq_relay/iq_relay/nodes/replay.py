@@ -14,7 +14,6 @@ A damaged bag is replayed up to the damage, and the damage is reported.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections.abc import Iterable, Iterator, Sequence
@@ -25,6 +24,7 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
+from iq_common.jsonline import emit
 from iq_common import sv_cdr, topics
 from iq_common.pacing import StreamPacer, lateness_stats
 from iq_common.runs import RunFilter
@@ -409,10 +409,9 @@ class ReplayNode(Node):
             stream_s = (self._end_sample - self.pacer.origin_sample) / self.pacer.sample_rate_hz
             wall_s = self._finished_at - self.pacer.started_ns / 1e9
             report.update(stream_s=stream_s, wall_s=round(wall_s, 3), x_realtime=round(stream_s / wall_s, 1))
-        print(json.dumps(report), flush=True)
+        emit(report)
         if self.pacer is not None and self.pacer.pacing == "realtime":
-            print(json.dumps({"node": self.get_name(), "departures": lateness_stats(self.departures, self.pacer)}),
-                  flush=True)
+            emit({"node": self.get_name(), "departures": lateness_stats(self.departures, self.pacer)})
 
 
 def main(argv: Sequence[str] | None = None) -> int:

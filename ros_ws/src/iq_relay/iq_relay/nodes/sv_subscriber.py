@@ -18,7 +18,6 @@ clock (under use_sim_time the plant's /clock: the IED's synchronised time, as PT
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections import Counter
@@ -29,6 +28,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
+from iq_common.jsonline import emit
 from iq_common import topics
 from iq_common.iec61850 import sv
 from iq_common.iec61850.link import LinkWorker, RawLink
@@ -180,11 +180,11 @@ class SvSubscriberNode(Node):
         self._publish(self.assembler.flush())
         st = self.assembler.stats
         lag = np.array(self.lag_ns or [0]) / 1e3
-        print(json.dumps({"sv_subscriber": {
+        emit({"sv_subscriber": {
             "asdus": st.asdus, "batches": self.published, "gaps": st.gaps, "duplicates": st.duplicates,
             "refused": sum(self.refused.values()),
             "kernel_to_thread_us": {q: round(float(np.percentile(lag, v)), 1) for q, v in (("p50", 50), ("p99", 99))}
-                                   | {"max": round(float(lag.max()), 1)}}}), flush=True)
+                                   | {"max": round(float(lag.max()), 1)}}})
 
 
 def main(argv: Sequence[str] | None = None) -> int:
