@@ -12,6 +12,7 @@ from _procs import finish, last_json, start
 from iq_common import topics
 from iq_common.runtime import EXIT_INTERRUPTED
 from iq_common.timebase import join_ns
+from rclpy.parameter import Parameter
 from iq_relay.bag import TruncatedBagError, decode_message, load_bag, read_bag
 
 pytestmark = pytest.mark.ros
@@ -78,3 +79,31 @@ def test_recorder_killed_mid_run_leaves_a_bag_readable_up_to_the_break(tmp_path:
     with pytest.raises(TruncatedBagError):
         for _ in read_bag(bag_dir):
             pass
+
+
+def test_recorder_records_what_is_still_queued_when_it_is_stopped(tmp_path: Path, ros_context: object) -> None:
+    """A recorder that falls behind (the process bus's load) is told to stop with messages delivered but
+    not yet served: finish() records them all, trips included, instead of closing the bag without them."""
+    from rclpy.node import Node
+
+    from iq_msgs.msg import Trip
+    from iq_relay.nodes.recorder import McapRecorder
+
+    recorder = McapRecorder(context=ros_context, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path / "bag"))])
+    relay = Node("quad", context=ros_context)
+    try:
+        pub = relay.create_publisher(Trip, topics.TRIPS, topics.EVENTS_QOS)
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, "the recorder's subscription was not matched"
+            time.sleep(0.02)
+        for k in range(20):
+            pub.publish(Trip(relay_id="quad", element="quad.zone1", sample=1000 + k, operate=k % 2 == 0))
+        time.sleep(0.5)  # delivered into the recorder's reader; its node is never spun
+        recorder.finish()
+    finally:
+        relay.destroy_node()
+        recorder.destroy_node()
+    trips = [decode_message(r) for r in read_bag(tmp_path / "bag") if r.topic == topics.TRIPS]
+    assert [t.sample for t in trips] == [1000 + k for k in range(20)]

@@ -24,7 +24,7 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -33,8 +33,10 @@ from rclpy.event_handler import QoSMessageLostInfo, SubscriptionEventCallbacks, 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
+from iq_common.jsonline import emit
 from iq_common import sv_cdr
 from iq_common import topics as lab_topics
 from iq_common.discovery import ReadyGate
@@ -87,6 +89,7 @@ _LAB_TOPICS = (
 )
 
 
+DRAIN_BOUND_S = 5.0  # at shutdown, queued messages are recorded for at most this long (the supervisor waits 10 s)
 _PERIOD_S = (0.05, 10.0)  # the discovery and flush timers: from 20 Hz (a wall timer's useful floor) to 10 s
 
 
@@ -128,7 +131,7 @@ class McapRecorder(Node):
         wall_timer(self, 0.02, self._flush_progress)  # wall time, also under use_sim_time
         self._wanted = {t if t.startswith("/") else "/" + t for t in topics}
         self._bag = BagWriter(Path(out or _default_bag_dir()))
-        self._recording: dict[str, object] = {}  # topic: its raw subscription (not Node._subscriptions)
+        self._recording: dict[str, tuple[Subscription, Callable[[bytes], None]]] = {}  # topic: (raw sub, handler)
         self._unrecordable: set[str] = set()
         self._gaps: dict[str, SampleCounterGaps] = {}
         self._latest_stamp_ns: int | None = None
@@ -186,7 +189,7 @@ class McapRecorder(Node):
                                            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost))
         except UnsupportedEventTypeError:  # an RMW without the message-lost event: gaps are still counted
             sub = self.create_subscription(msg_type, topic, on_message, qos, raw=True)
-        self._recording[topic] = sub
+        self._recording[topic] = (sub, on_message)
         self.get_logger().info(f"recording {topic} ({type_name})")
 
     def _ours(self, topic: str, data: bytes) -> bool:
@@ -263,6 +266,9 @@ class McapRecorder(Node):
         if self._closed:
             return
         self._closed = True
+        drained = self._drain()
+        if drained:
+            self.get_logger().info(f"recorded {drained} messages still queued at shutdown")
         if self._received_ns() is None and self._held:  # no clock ever came
             self._write_held(min((s for _, _, s in self._held if s > 0), default=time.time_ns()))
         self._bag.custom_data.update({"iq_relay.lost_messages": str(self.lost),
@@ -270,8 +276,27 @@ class McapRecorder(Node):
                                       "iq_relay.run_id": self.run.run_id,
                                       "iq_relay.other_runs_not_recorded": json.dumps(self.run.foreign)})
         self._bag.close()
-        print(json.dumps({"path": str(self._bag.path), "messages": self._bag.message_counts,
-                          "sampled_values_gaps": self.gaps(), "lost": self.lost}), flush=True)
+        emit({"path": str(self._bag.path), "messages": self._bag.message_counts,
+              "sampled_values_gaps": self.gaps(), "lost": self.lost})
+
+    def _drain(self, bound_s: float = DRAIN_BOUND_S) -> int:
+        """Take and record what the middleware has delivered but no callback has served yet.
+
+        A recorder behind a busy graph (the process bus puts two streams and four more processes on two
+        cores) can be a second behind when it is told to stop: the runtime's short drain then leaves the
+        last trips in the queue. Here each subscription is emptied, topic by topic, for at most bound_s
+        (a source still publishing cannot hold the shutdown)."""
+        until = time.monotonic() + bound_s
+        n = 0
+        for sub, on_message in list(self._recording.values()):
+            while time.monotonic() < until:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                on_message(taken[0])
+                n += 1
+        return n
 
     def gaps(self) -> dict[str, int]:
         return {topic: g.gaps for topic, g in self._gaps.items()}
