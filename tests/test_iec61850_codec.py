@@ -366,6 +366,60 @@ def test_bit_flips_of_a_valid_frame_decode_or_are_refused(kind: str, flips: list
         assert got is None or all(a.values.shape == a.quality.shape == (8,) for a in got.asdus)
 
 
+def _same(a: sv.SvFrame, b: sv.SvFrame) -> bool:
+    head = (a.dst, a.src, a.vlan, a.app_id, a.simulation, len(a.asdus))
+    if head != (b.dst, b.src, b.vlan, b.app_id, b.simulation, len(b.asdus)):
+        return False
+    fields = ("sv_id", "smp_cnt", "conf_rev", "smp_synch", "dat_set", "refr_tm_ns", "refr_tm_quality", "smp_rate",
+              "smp_mod", "gm_identity")
+    return all([getattr(x, f) for f in fields] == [getattr(y, f) for f in fields]
+               and x.values.dtype == y.values.dtype and x.quality.dtype == y.quality.dtype
+               and np.array_equal(x.values, y.values) and np.array_equal(x.quality, y.quality)
+               for x, y in zip(a.asdus, b.asdus))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["sv", "sv", "sv", "foreign", "flip", "short"]), st.integers(0, 3999),
+                          st.integers(0, 2), st.floats(0.0, 1.0, exclude_max=True), st.integers(1, 255)),
+                min_size=1, max_size=12))
+def test_the_stream_decoder_gives_what_decode_sv_gives_frame_for_frame(
+        frames: list[tuple[str, int, int, float, int]]) -> None:
+    """Its fast path (a frame laid out as the last one) must not change a single field or let a bad frame in:
+    streams of good frames mixed with foreign ones, bit flips and truncations, each decoded both ways."""
+    encoder = SvEncoder(SvConfig(sv_id="IQLAB_MU0101", src_mac=SRC_MAC, profile="61869-9", vlan_id=3))
+    rng = np.random.default_rng(len(frames))
+    stream = sv.SvStreamDecoder()
+    for kind, cnt, synch, where, mask in frames:
+        frame = bytearray(encoder.encode(cnt, _counts(rng, 2), rng.integers(0, 2**13, (2, 8)).astype(np.uint32),
+                                         simulation=bool(mask & 1), smp_synch=synch))
+        if kind == "foreign":
+            frame = bytearray(_foreign_frame(n_asdu=1 + mask % 2, vlan=bool(mask & 2), security=bool(mask & 4)))
+        elif kind == "flip":
+            frame[int(where * len(frame))] ^= mask
+        elif kind == "short":
+            frame = frame[:int(where * len(frame))]
+        try:
+            want: sv.SvFrame | None = decode_sv(bytes(frame))
+        except SvDecodeError:
+            want = None
+        try:
+            got: sv.SvFrame | None = stream.decode(bytes(frame))
+        except SvDecodeError:
+            got = None
+        assert (want is None) == (got is None)
+        assert want is None or got is None or _same(want, got)
+
+
+def test_the_stream_decoder_takes_a_steady_streams_frames_on_its_fast_path() -> None:
+    encoder = SvEncoder(SvConfig(sv_id="IQLAB_MU01", src_mac=SRC_MAC))
+    rng = np.random.default_rng(7)
+    stream = sv.SvStreamDecoder()
+    for k in range(100):
+        frame = encoder.encode(k, _counts(rng, 1), np.zeros((1, 8), np.uint32), smp_synch=k % 3)
+        assert _same(stream.decode(frame), decode_sv(frame))
+    assert stream.fast == 99
+
+
 # GOOSE
 
 def test_goose_round_trip_with_every_data_type() -> None:
