@@ -42,6 +42,8 @@ from iq_relay.stream import SampleBatch, batch_to_cdr
 
 __all__ = ["SvSubscriberNode", "main"]
 
+_DRAIN_FRAMES = 64  # frames taken in one pass when the kernel holds several (16 ms of 9-2LE)
+
 _PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("interface", "lo", "network interface the SV frames arrive on", read_only=True),
     ParamSpec("sv_id", "IQLAB_MU01", "svID of the stream to take (empty: the first stream heard)", read_only=True),
@@ -83,6 +85,7 @@ class SvSubscriberNode(Node):
         self._pub = self.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._ready_pub = self.create_publisher(StreamProgress, topics.STREAM_PROGRESS, topics.EVENTS_QOS)
+        self.decoder = sv.SvStreamDecoder()  # decode_sv, faster on a steady stream's frames
         self.link = RawLink(str(p["interface"]), ethertypes=(0x88BA,))  # a LabError naming the interface
         self.wire = LinkWorker(self.link, self._receive, "sv_receive")
         self.wire.start()
@@ -124,26 +127,31 @@ class SvSubscriberNode(Node):
                 if self.assembler.pending and time.time_ns() - last_ns > flush_ns:
                     self._publish(self.assembler.flush())
                 continue
-            t_kernel, raw = got
+            # What else the kernel holds is taken with it (a thread that fell behind catches up in one pass:
+            # one clock reading and one publication round for all of them).
+            frames = [got]
+            while len(frames) < _DRAIN_FRAMES and (more := self.link.recv(0)) is not None:
+                frames.append(more)
             last_ns = time.time_ns()
-            self.lag_ns.append(last_ns - t_kernel)  # the frame's wait between the kernel and this thread
             # The sample's place on the counter comes from this node's clock: the graph's one clock (the
             # plant's /clock under use_sim_time), as an IED takes it from its time source (PTP); the
             # kernel's receive time is wall time, which the simulated time is not in general.
             now_ns = self.get_clock().now().nanoseconds
-            try:
-                frame = sv.decode_sv(raw)
-            except sv.SvDecodeError as exc:
-                self._refuse("malformed", str(exc))
-                continue
-            if not self._selected(frame):
-                continue
             batches = []
-            for a in frame.asdus:
-                batches += self.assembler.feed(sv_id=a.sv_id, smp_cnt=[a.smp_cnt], conf_rev=a.conf_rev,
-                                               values=a.values[None, :], quality=a.quality[None, :],
-                                               simulation=frame.simulation, now_ns=now_ns)
-                self._smp_synch = a.smp_synch
+            for t_kernel, raw in frames:
+                self.lag_ns.append(last_ns - t_kernel)  # the frame's wait between the kernel and this thread
+                try:
+                    frame = self.decoder.decode(raw)
+                except sv.SvDecodeError as exc:
+                    self._refuse("malformed", str(exc))
+                    continue
+                if not self._selected(frame):
+                    continue
+                for a in frame.asdus:
+                    batches += self.assembler.feed(sv_id=a.sv_id, smp_cnt=[a.smp_cnt], conf_rev=a.conf_rev,
+                                                   values=a.values[None, :], quality=a.quality[None, :],
+                                                   simulation=frame.simulation, now_ns=now_ns)
+                    self._smp_synch = a.smp_synch
             self._publish(batches)
 
     def _publish(self, batches: Sequence[SampleBatch]) -> None:
