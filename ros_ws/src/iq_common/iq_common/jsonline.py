@@ -16,12 +16,17 @@ import sys
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["emit"]
+__all__ = ["emit", "write_lines"]
 
 
 def emit(record: Mapping[str, Any]) -> None:
     """Write `record` as one JSON line on standard output, after whatever was printed before it."""
+    write_lines(json.dumps(record))
+
+
+def write_lines(text: str) -> None:
+    """Write `text` and a newline on standard output in one piece (a table no other node's line can split)."""
     sys.stdout.flush()
-    data = (json.dumps(record) + "\n").encode()
+    data = (text + "\n").encode()
     while data:  # a regular file or a terminal may take it in parts; a pipe takes up to PIPE_BUF at once
         data = data[os.write(sys.stdout.fileno(), data):]

@@ -32,6 +32,7 @@ from iq_common.iec61850.goose import (CLOCK_NOT_SYNCHRONIZED, LEAP_SECONDS_KNOWN
 from iq_common.iec61850.link import LinkWorker, RawLink
 from iq_common.iec61850.trip_blocks import (HEALTH_ALARM, HEALTH_OK, HEALTH_WARNING, TripBlock, block_entry,
                                             parse_blocks)
+from iq_common.jsonline import emit
 from iq_common.params import ParamSpec, declare
 from iq_common.runs import RunFilter
 from iq_common.runtime import run_nodes
@@ -171,8 +172,8 @@ class GoosePublisherNode(Node):
 
     def finish(self) -> None:
         self.wire.stop()
-        print(f'{{"goose_publisher": {{"messages": {self.sent}, "state_changes": '
-              f'{sum(b.state.changes for b in self.blocks.values())}}}}}', flush=True)
+        emit({"goose_publisher": {"messages": self.sent,
+                                  "state_changes": sum(b.state.changes for b in self.blocks.values())}})
 
 
 def main(argv: Sequence[str] | None = None) -> int:

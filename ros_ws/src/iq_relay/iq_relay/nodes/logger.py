@@ -19,7 +19,7 @@ from typing import Any
 
 from rclpy.node import Node
 
-from iq_common.jsonline import emit
+from iq_common.jsonline import emit, write_lines
 from iq_common import topics
 from iq_common.discovery import NOT_GATING, ReadyGate
 from iq_common.params import ParamSpec, declare
@@ -243,8 +243,7 @@ class ComparisonLogger(Node):
                              unavailable={relay: self._unavailable(relay) for relay, _, _ in elements})
         self.rows += rows
         csv_path, json_path = write_rows(self.rows, self.out_dir)
-        print(format_table(rows), flush=True)
-        print(f"comparison: {csv_path} {json_path}", flush=True)
+        write_lines(f"{format_table(rows)}\ncomparison: {csv_path} {json_path}")
         self._case, self._closing_at, self._end, self._incomplete = None, None, None, False
         self.cases_done += 1
 
