@@ -23,7 +23,8 @@ from iq_relay.launch import (DEFAULT_RELAYS, EXIT_REFUSED, NodeSpec, Relay, cons
                              run_in_own_domain)
 from iq_relay.settings_file import DEFAULT_RELAYS_FILE, load_relays
 
-__all__ = ["default_graph", "build_parser", "check_scenario_args", "main"]
+__all__ = ["default_graph", "process_bus_graph", "ied_wire_nodes", "goose_blocks", "build_parser", "check_scenario_args",
+           "main"]
 
 WINDOW_BATCHES = 20  # grid_sim's default window_batches: max pacing keeps at most this many batches in flight
 
@@ -53,13 +54,11 @@ def process_bus_graph(args: argparse.Namespace, nodes: list[NodeSpec], relays: S
     The logger and the recorder are as they are. Both ends share the run's epoch, so the IED's sample
     counter is the plant's and the verdicts are judged on the same samples."""
     from iq_common import topics
-    from iq_common.iec61850.trip_blocks import block_entry
     from iq_common.timebase import epoch_now_ns
-    from iq_relay.kinds import relay_kind
 
     iface = args.process_bus
     epoch = epoch_now_ns()
-    blocks = [block_entry(r.relay_id, relay_kind(r.kind).elements) for r in relays]
+    blocks = goose_blocks(relays)
     remap = ((topics.SAMPLED_VALUES, IED_SAMPLED_VALUES),)
     out = []
     for n in nodes:
@@ -75,16 +74,34 @@ def process_bus_graph(args: argparse.Namespace, nodes: list[NodeSpec], relays: S
         elif n.module == "iq_relay.nodes.relay":
             n = dataclasses.replace(n, remaps=remap)
         out.append(n)
-    out += [NodeSpec("sv_publisher", "grid_sim.sv_publisher", params=dict(
-                interface=iface, profile=args.profile, sv_id=PROCESS_BUS_SV_ID)),
-            NodeSpec("sv_subscriber", "iq_relay.nodes.sv_subscriber", params=dict(
-                interface=iface, profile=args.profile, sv_id=PROCESS_BUS_SV_ID, epoch_ns=epoch,
-                batch_samples=args.batch_size, expect_subscribers=len(relays)), remaps=remap),
-            NodeSpec("goose_publisher", "iq_relay.nodes.goose_publisher", params=dict(
-                interface=iface, relays=blocks))]
-    if args.pcap:
+    out.append(NodeSpec("sv_publisher", "grid_sim.sv_publisher", params=dict(
+        interface=iface, profile=args.profile, sv_id=PROCESS_BUS_SV_ID)))
+    out += ied_wire_nodes(iface, args.profile, epoch, relays, args.batch_size, args.pcap, remaps=remap)
+    return out
+
+
+def goose_blocks(relays: Sequence[Relay]) -> list[str]:
+    """The relays' GOOSE control blocks (RELAY_ID:ELEMENT,...), in the run's order: the goose_publisher's and
+    the breaker's list."""
+    from iq_common.iec61850.trip_blocks import block_entry
+    from iq_relay.kinds import relay_kind
+
+    return [block_entry(r.relay_id, relay_kind(r.kind).elements) for r in relays]
+
+
+def ied_wire_nodes(iface: str, profile: str, epoch_ns: int, relays: Sequence[Relay], batch_samples: int,
+                   pcap: str | None = None, remaps: tuple[tuple[str, str], ...] = ()) -> list[NodeSpec]:
+    """The IED's ends of the process bus: the sv_subscriber (the stream PROCESS_BUS_SV_ID on `iface`, its
+    counter from `epoch_ns`, ready once every relay listens), the goose_publisher of the relays' trips and,
+    with `pcap`, the wire's recorder."""
+    out = [NodeSpec("sv_subscriber", "iq_relay.nodes.sv_subscriber", params=dict(
+               interface=iface, profile=profile, sv_id=PROCESS_BUS_SV_ID, epoch_ns=epoch_ns,
+               batch_samples=batch_samples, expect_subscribers=len(relays)), remaps=remaps),
+           NodeSpec("goose_publisher", "iq_relay.nodes.goose_publisher", params=dict(
+               interface=iface, relays=goose_blocks(relays)))]
+    if pcap:
         out.append(NodeSpec("pcap_recorder", "iq_relay.nodes.pcap_recorder", params=dict(
-            interface=iface, path=str(Path(args.pcap).resolve()))))
+            interface=iface, path=str(Path(pcap).resolve()))))
     return out
 
 

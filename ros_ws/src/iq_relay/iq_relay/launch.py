@@ -28,8 +28,8 @@ from iq_common.domains import claim_domain, claim_given_domain
 from iq_common.runs import new_run_id
 from iq_common.supervisor import ProcessSpec, supervise
 
-__all__ = ["NodeSpec", "NodeModule", "NODE_CLASSES", "Relay", "DEFAULT_RELAYS", "consumer_nodes", "consumers",
-           "expected_elements", "run", "run_in_own_domain", "prepare_out_dir", "EXIT_REFUSED"]
+__all__ = ["NodeSpec", "NodeModule", "NODE_CLASSES", "Relay", "DEFAULT_RELAYS", "consumer_nodes", "relay_nodes",
+           "consumers", "expected_elements", "run", "run_in_own_domain", "prepare_out_dir", "EXIT_REFUSED"]
 
 
 @dataclass(frozen=True)
@@ -99,15 +99,7 @@ def consumer_nodes(args: argparse.Namespace, out_dir: Path, relays: Sequence[Rel
     from iq_common import topics  # (rclpy: not before the command line is checked; see interruptible)
 
     realtime = args.pacing == "realtime"
-    nodes = []
-    for r in relays:
-        # Stall supervision only where time is the wall clock. In max pacing the progress reports are
-        # the lockstep: every 5 batches keeps 15 of the 20-batch window moving while cutting the
-        # producer's load (4 consumers × 1000 reports/s at every batch); in realtime only the start
-        # needs them.
-        nodes.append(NodeSpec(r.relay_id, "iq_relay.nodes.relay", (r.kind,), params=dict(
-            relay_id=r.relay_id, stall_timeout_s=0.1 if realtime else 0.0,
-            progress_every_batches=1000 if realtime else PROGRESS_EVERY_MAX, **r.params), respawn=True))
+    nodes = relay_nodes(relays, realtime)
     nodes.append(NodeSpec(LOGGER, "iq_relay.nodes.logger", params=dict(
         out_dir=str(out_dir), exit_after_cases=1, relays=expected_elements(relays),
         expect_publishers=_expected(source, relays, [topics.FAULT_EVENTS])), ends_run=True))
@@ -116,6 +108,17 @@ def consumer_nodes(args: argparse.Namespace, out_dir: Path, relays: Sequence[Rel
             output_dir=str(out_dir / "bag"), progress_every_batches=1000 if realtime else PROGRESS_EVERY_MAX,
             expect_publishers=_expected(source, relays, [topics.SAMPLED_VALUES, topics.FAULT_EVENTS]))))
     return nodes
+
+
+def relay_nodes(relays: Sequence[Relay], realtime: bool) -> list[NodeSpec]:
+    """One relay node a relay, respawned if it dies."""
+    # Stall supervision only where time is the wall clock. In max pacing the progress reports are the
+    # lockstep: every 5 batches keeps 15 of the 20-batch window moving while cutting the producer's load
+    # (4 consumers × 1000 reports/s at every batch); in realtime only the start needs them.
+    return [NodeSpec(r.relay_id, "iq_relay.nodes.relay", (r.kind,), params=dict(
+        relay_id=r.relay_id, stall_timeout_s=0.1 if realtime else 0.0,
+        progress_every_batches=1000 if realtime else PROGRESS_EVERY_MAX, **r.params), respawn=True)
+        for r in relays]
 
 
 def expected_elements(relays: Sequence[Relay]) -> list[str]:
