@@ -12,9 +12,10 @@ interface, --runs times (`--runs 1 --duration 600` is the 10-minute loss run). F
 - SV departure: frame k of the stream is ideally at t_0 + k / rate; the lateness of each frame is its
   capture time minus that, less the run's smallest (the ideal line through the earliest frame). p50,
   p99, max over all runs;
-- frames lost: the smpCnt steps the capture skips (each step beyond 1 is a lost sample) and the samples
-  of the stream (its recorded length) past the last captured one; beside them, the IED's count of gaps
-  (sv_subscriber) and the recorder's of lost messages.
+- frames lost: the smpCnt steps the capture skips (each step beyond 1 is a sample that never went out)
+  and the samples the merging unit says it sent that the capture does not hold; beside them, the IED's
+  count of gaps (sv_subscriber) and the recorder's of lost messages (`--no-record` leaves the recorder
+  out: on two cores it falls minutes behind in a long process-bus run, README).
 
 **trips**: the trip transfer time, for each relays file (default: the quadrilateral alone, and the lab's
 three relays). A test set stands in for the merging unit, as on a bench: it plays the default case as a
@@ -109,6 +110,8 @@ def _graph_run(out: Path, args: argparse.Namespace) -> dict:
         cmd += ["--relays", str(args.relays[-1])]
     if args.rt_priority is not None:
         cmd += ["--rt-priority", str(args.rt_priority)]
+    if not args.record:
+        cmd.append("--no-record")
     with own_domain() as env:
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=args.duration * 3 + 300, env=env)
     if done.returncode != 0:
@@ -124,18 +127,12 @@ def _graph_run(out: Path, args: argparse.Namespace) -> dict:
                 skipped += (a.smp_cnt - last_cnt - 1) % wrap
             last_cnt = a.smp_cnt
             captured += 1
-    from iq_relay.bag import decode_message, read_bag
-
-    n_samples = 0
-    for r in read_bag(out / "run" / "bag", on_damage=lambda exc: None):
-        if r.topic == "/grid_sim/fault_events":
-            m = decode_message(r)
-            if m.event == m.EVENT_CASE_END:
-                n_samples = int(m.sample)
+    summaries = _json_lines(done.stdout)
+    # What the merging unit sent (its own count) is what the wire should carry, one ASDU a sample.
+    n_samples = int(summaries.get("sv_publisher", {}).get("frames", 0)) * sv.PROFILES[args.profile].asdus_per_frame
     t = np.array(sv_t, dtype=np.int64)
     late = (t - t[0]) - np.arange(t.size) * (1e9 / wrap)
     late -= late.min()
-    summaries = _json_lines(done.stdout)
     return {"late_us": late / 1e3, "lost": skipped + max(n_samples - captured - skipped, 0), "samples": n_samples,
             "ied_gaps": summaries.get("sv_subscriber", {}).get("gaps"),
             "recorder_lost": summaries.get("recorder", {}).get("lost"),
@@ -420,6 +417,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--part", default="all", choices=("all", "graph", "trips"))
     p.add_argument("--runs", type=int, default=3, help="graph: runs of the whole lab")
     p.add_argument("--duration", type=float, default=5.0, help="graph: seconds of stream per run")
+    p.add_argument("--no-record", dest="record", action="store_false",
+                   help="graph: run without the MCAP recorder (see README: it falls behind on two cores)")
     p.add_argument("--shots", type=int, default=200, help="trips: shots the test set plays")
     p.add_argument("--relays", type=Path, action="append", default=None,
                    help="trips: a relays file (repeat for several; default: the quadrilateral, then the three); "
