@@ -137,3 +137,30 @@ def test_a_message_with_unequal_arrays_is_refused_before_the_channel() -> None:
                         ia=[0.0] * 5, ib=[0.0] * 5, ic=[0.0] * 5)
     with pytest.raises(StreamError, match="differ in length"):
         batch_from_msg(msg)
+
+
+@pytest.mark.parametrize("kind", ["td21", "quad"])
+@pytest.mark.parametrize("break_", ["gap", "unreadable"])
+def test_a_restart_releases_the_trips_standing_so_the_next_trip_is_a_new_one(kind: str, break_: str) -> None:
+    """A fault, its trip, then the stream breaks while the trip stands: the restart publishes its reset at the
+    break (the element asserts nothing any more), and the same fault played again trips again as an operate
+    after a reset, not as a repeat of a trip that never dropped."""
+    good = batches(*stream("ABCG"))
+    fault_from = int(0.2 * FS) // N
+    shot = good[:fault_from + 60]  # the pre-fault, then 60 ms of the fault: tripped by then
+    later = [with_(b, first_sample=b.first_sample + 10_000) for b in shot]  # the shot again, after a gap
+    items: list[SampleBatch | str] = [*shot, *(["arrays differ in length"] if break_ == "unreadable" else []), *later]
+    decisions = run(kind, items)
+    standing: dict[str, set[str]] = {}
+    edges = []
+    for d in decisions:
+        loops = standing.setdefault(d.event.element, set())
+        if d.event.operate and not loops:
+            edges.append(("trip", d.event.element, d.sample))
+        (loops.update if d.event.operate else loops.difference_update)(d.event.loops)
+        if not d.event.operate and not loops:
+            edges.append(("reset", d.event.element, d.sample))
+    zone1 = [e for e in edges if e[1].endswith("zone1")]
+    assert [e[0] for e in zone1] == ["trip", "reset", "trip"], edges
+    assert zone1[1][2] == later[0].first_sample  # released where the stream came back
+    assert zone1[2][2] - later[0].first_sample == zone1[0][2]  # the replayed shot trips at the same sample

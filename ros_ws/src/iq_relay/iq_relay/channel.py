@@ -68,6 +68,10 @@ class RelayChannel:
         self.element = self.relay_kind.element(settings)
         self.guard = StreamGuard(rearm_samples=self.relay_kind.arm_samples(settings), stall_timeout_s=self.stall_timeout_s)
         self._origin: int | None = None  # stream sample of the element's sample 0
+        # The trips as published ((element, test): (loops operating, criterion)): what a restart must release.
+        # New settings make a new element: trips of the old one still standing are released too.
+        self._standing: dict[tuple[str, bool], tuple[set[str], str | None]] = getattr(self, "_standing", {})
+        self._release_pending = any(loops for loops, _ in self._standing.values())
 
     @property
     def criterion(self) -> str:
@@ -92,6 +96,23 @@ class RelayChannel:
     def restart(self) -> None:
         self.element.reset()
         self._origin = None
+        self._release_pending = any(loops for loops, _ in self._standing.values())
+
+    def _releases(self, sample: int) -> tuple[Decision, ...]:
+        """Resets of every trip still standing as published, at `sample`: after a restart the element
+        asserts nothing, and a trip left standing downstream would hide the element's next trip (the
+        consumers see no change) and hold a breaker's trip input for an element that no longer asserts it."""
+        out = tuple(Decision(TripEvent(element, 0, 0.0, tuple(sorted(loops)), False, criterion), sample, test)
+                    for (element, test), (loops, criterion) in self._standing.items() if loops)
+        self._standing.clear()
+        self._release_pending = False
+        return out
+
+    def _publishing(self, made: tuple[Decision, ...]) -> tuple[Decision, ...]:
+        for d in made:
+            loops, _ = self._standing.setdefault((d.event.element, d.test), (set(), d.event.criterion))
+            (loops.update if d.event.operate else loops.difference_update)(d.event.loops)
+        return made
 
     def reject(self, reason: str) -> None:
         """A message of the stream could not be read at all."""
@@ -115,8 +136,9 @@ class RelayChannel:
         decision = self.guard.judge(batch, arrival_s)
         if decision.verdict is not Verdict.PROCESS:
             self.restart()
+        released = self._releases(batch.first_sample) if self._release_pending else ()
         if decision.verdict is Verdict.RESET_AND_DROP:
-            return ChannelOutput(decision)
+            return ChannelOutput(decision, released)
         if self._origin is None:
             self._origin = batch.first_sample
         out = self.element.process(batch.v, batch.i)
@@ -124,5 +146,5 @@ class RelayChannel:
         made = tuple(Decision(e, self._origin + e.sample, decision.test) for e in events)
         if decision.blocked:
             # The element re-arms on its own memory; the guard's block is a second lock.
-            return ChannelOutput(decision, (), out, made)
-        return ChannelOutput(decision, made, out)
+            return ChannelOutput(decision, released, out, made)
+        return ChannelOutput(decision, released + self._publishing(made), out)
