@@ -78,3 +78,20 @@ def test_the_supervisor_aborts_a_node_that_does_not_stop_so_that_its_stack_is_in
     assert code != 0
     assert "stuck did not stop within 0.5 s; aborting it" in err
     assert "waiting_forever" in err, err  # the hung process's own stack, from faulthandler on SIGABRT
+
+
+def test_a_node_that_dies_in_the_teardown_after_declaring_its_code_ends_with_that_code(capfd) -> None:
+    """rcl/Fast DDS has aborted a relay in destroy_node after its results were written (the watchdog cannot
+    act: the call holds the interpreter). Declared before the teardown, the code stands; undeclared, the
+    abort is a failure as before."""
+    from iq_common.runtime import _declare_exit
+    from iq_common.supervisor import ProcessSpec, supervise
+
+    crash = "import os, sys; from iq_common.runtime import _declare_exit; {}; os.abort()"
+    declared = supervise([ProcessSpec("relay", [sys.executable, "-c", crash.format("_declare_exit(0)")])])
+    assert declared == 0
+    assert "relay died by signal 6 in the middleware's teardown, after finishing with exit code 0" in \
+        capfd.readouterr().err
+    assert supervise([ProcessSpec("relay", [sys.executable, "-c", crash.format("pass")])]) != 0
+    assert supervise([ProcessSpec("relay", [sys.executable, "-c", crash.format("_declare_exit(1)")])]) == 1
+    _declare_exit(0)  # outside a supervisor: nothing to tell, nothing written

@@ -38,6 +38,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from iq_common.supervisor import DECLARED_EXIT_ENV
+
 if TYPE_CHECKING:
     from iq_common.params import ParamSpec
 
@@ -201,10 +203,24 @@ def run_nodes(make_nodes: Callable[[], Sequence[Node]], argv: Sequence[str] | No
         code = max([code, *(int(getattr(node, "exit_code", 0)) for node in nodes)])
         if code == EXIT_OK and interrupted.is_set():
             code = EXIT_INTERRUPTED
+        _declare_exit(code)
         _teardown(executor, nodes, code)
         for s, handler in previous.items():
             signal.signal(s, handler)
     return code
+
+
+def _declare_exit(code: int) -> None:
+    """Tell the supervisor this process's code before the middleware's teardown (iq_common.supervisor:
+    a crash in rcl/Fast DDS there, an abort the watchdog below cannot catch, then ends with it)."""
+    path = os.environ.get(DECLARED_EXIT_ENV)
+    if path:
+        try:
+            with open(path + ".tmp", "w") as f:
+                f.write(str(code))
+            os.replace(path + ".tmp", path)
+        except OSError as exc:
+            print(f"warning: cannot declare the exit code to the supervisor: {exc}", file=sys.stderr)
 
 
 def _teardown(executor: Any, nodes: Sequence[Node], code: int, bound_s: float = TEARDOWN_BOUND_S) -> None:

@@ -9,11 +9,13 @@ the first failing code. No ROS import.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +26,9 @@ __all__ = ["ProcessSpec", "supervise", "interruptible"]
 
 EXIT_INTERRUPTED = 130
 ABORT_WAIT_S = 2.0  # after SIGABRT (stack dump), before SIGKILL
+# A lab node writes its exit code to the file this names once its results are written, before the
+# middleware's teardown (iq_common.runtime); a node that then dies in that teardown ended with it.
+DECLARED_EXIT_ENV = "IQ_LAB_DECLARED_EXIT"
 
 
 @dataclass(frozen=True)
@@ -47,7 +52,7 @@ def _die_with_parent() -> None:
 RESPAWN_NICE = 10  # a restarted node yields to the running ones (see _spawn)
 
 
-def _spawn(spec: ProcessSpec, respawned: bool = False) -> subprocess.Popen[bytes]:
+def _spawn(spec: ProcessSpec, respawned: bool = False, declared: str = "") -> subprocess.Popen[bytes]:
     # Own process group: a Ctrl-C in the terminal reaches only the supervisor, which
     # then stops the children in order instead of all of them racing at once.
     # A restarted node starts niced: its start-up (about 2.5 s of CPU: imports, compiled kernels) took
@@ -60,8 +65,15 @@ def _spawn(spec: ProcessSpec, respawned: bool = False) -> subprocess.Popen[bytes
         if respawned:
             os.nice(RESPAWN_NICE)
 
-    return subprocess.Popen(list(spec.argv), env={**os.environ, **spec.env}, start_new_session=True,
-                            preexec_fn=prepare if linux else None)
+    env = {**os.environ, **spec.env, **({DECLARED_EXIT_ENV: declared} if declared else {})}
+    return subprocess.Popen(list(spec.argv), env=env, start_new_session=True, preexec_fn=prepare if linux else None)
+
+
+def _declared(path: str) -> int | None:
+    try:
+        return int(open(path).read().strip())
+    except (OSError, ValueError):
+        return None
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -86,9 +98,11 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     procs: dict[str, subprocess.Popen[bytes]] = {}
+    declared_dir = tempfile.TemporaryDirectory(prefix="iq_lab_exit_")
+    declared = {spec.name: os.path.join(declared_dir.name, f"{k}.code") for k, spec in enumerate(specs)}
     try:
         for spec in specs:
-            procs[spec.name] = _spawn(spec)
+            procs[spec.name] = _spawn(spec, declared=declared[spec.name])
         enders = [spec.name for spec in specs if spec.ends_run]
         started = time.monotonic()
         polls = 0
@@ -99,14 +113,16 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
                 if by_name[n].respawn and p.poll() is not None:
                     print(f"supervisor: {n} ended with exit code {p.returncode}; restarting it", file=sys.stderr,
                           flush=True)
-                    procs[n] = _spawn(by_name[n], respawned=True)
+                    with contextlib.suppress(OSError):
+                        os.remove(declared[n])  # the new process declares its own
+                    procs[n] = _spawn(by_name[n], respawned=True, declared=declared[n])
                     restarts[n] = restarts.get(n, 0) + 1
             if report_cpu and polls % 20 == 0:  # about once a second: the last reading before each ends
                 for n, p in procs.items():
                     used = _cpu_s(p.pid)
                     if used is not None:
                         cpu[n] = used
-            failed = [n for n, p in procs.items() if p.poll() not in (None, 0)]
+            failed = [n for n, p in procs.items() if p.poll() is not None and _code(n, p, declared[n]) != 0]
             if failed:
                 print(f"supervisor: {failed[0]} exited with {procs[failed[0]].returncode}; stopping the others",
                       file=sys.stderr)
@@ -124,13 +140,30 @@ def supervise(specs: Sequence[ProcessSpec], *, grace_s: float = 10.0, poll_s: fl
             signal.signal(s, handler)
     if restarts:
         emit({"supervisor_restarts": restarts})
-    codes = {n: p.returncode for n, p in procs.items()}
+    codes = {n: _code(n, p, declared[n], say=True) for n, p in procs.items()}
+    declared_dir.cleanup()
     bad = {n: c for n, c in codes.items() if c not in (0, EXIT_INTERRUPTED, -signal.SIGTERM)}
     if bad:
         for n, c in bad.items():
             print(f"supervisor: {n} ended with exit code {c}", file=sys.stderr)
         return next(iter(bad.values())) if next(iter(bad.values())) > 0 else 1
     return EXIT_INTERRUPTED if interrupted else 0
+
+
+def _code(name: str, proc: subprocess.Popen[bytes], declared: str, say: bool = False) -> int:
+    """A process's exit code; a lab node that died by a signal after declaring its code (its results
+    written, only the middleware's teardown left: a crash or hang in rcl/Fast DDS there, seen about once in
+    a full test run) ended with the code it declared."""
+    code = proc.returncode
+    assert code is not None
+    if code < 0 and code != -signal.SIGTERM:
+        mine = _declared(declared)
+        if mine is not None:
+            if say:
+                print(f"supervisor: {name} died by signal {-code} in the middleware's teardown, after finishing "
+                      f"with exit code {mine}: taking {mine}", file=sys.stderr, flush=True)
+            return mine
+    return code
 
 
 def interruptible(label: str, main: Callable[[], int]) -> int:
