@@ -35,6 +35,10 @@ some; its deciding sample k):
   relay (both DDS source timestamps: the relay), and Trip message to GOOSE frame
   (goose_publisher).
 
+A relays file runs as --trip-runs sessions of --shots shots, pooled: on two cores, in sessions longer
+than about a minute the DDS feed of the relays and of this benchmark's listener broke off for seconds
+(README), and a trip the listener does not hear is not timed.
+
 Capture, kernel and DDS timestamps are all CLOCK_REALTIME on this one host. The goal is IEC 61850-5's
 transfer class for trips, p99 <= 3 ms.
 """
@@ -397,18 +401,27 @@ def trips_part(args: argparse.Namespace) -> None:
                 relays_file = Path(tmp) / "quad.yaml"
                 relays_file.write_text(yaml.safe_dump({"quad": doc["quad"]}))
             started = time.monotonic()
-            r = _trip_run(Path(tmp), relays_file, args)
+            runs = []
+            for k in range(args.trip_runs):  # separate IED sessions, pooled
+                run_dir = Path(tmp) / f"run{k}"
+                run_dir.mkdir()
+                runs.append(_trip_run(run_dir, relays_file, args))
+        pooled = {key: [x for r in runs for x in r[key]] for key in
+                  ("wire_ms", "ros_ms", "relay_ms", "sv_in_ms", "goose_out_ms", "each")}
         if args.dump:  # every trip's timestamps, one JSON object a line
             with args.dump.open("a") as f:
-                f.writelines(json.dumps(e) + "\n" for e in r["each"])
-        print(json.dumps({"benchmark": "process_bus.trip_transfer", "relays": r["relays"], "shots": r["shots"],
-                          "trips": r["trips"], "unmatched": r["unmatched"], "wire_ms": _pct(r["wire_ms"]),
-                          "ros_path_ms": _pct(r["ros_ms"]),
-                          "legs_ms": {"sv_in": _pct(r["sv_in_ms"]), "relay": _pct(r["relay_ms"]),
-                                      "goose_out": _pct(r["goose_out_ms"])},
-                          "goal_p99_ms": GOAL_P99_MS, "capture": r["capture"], "test_set": r["test_set"],
-                          "ied_sv_subscriber": r["ied"].get("sv_subscriber"),
-                          "ied_cpu_pct_of_one_core": r["ied"].get("cpu_pct_of_one_core"),
+                f.writelines(json.dumps(e) + "\n" for e in pooled["each"])
+        r = runs[0]
+        print(json.dumps({"benchmark": "process_bus.trip_transfer", "relays": r["relays"], "runs": len(runs),
+                          "shots_each": r["shots"], "trips": sum(x["trips"] for x in runs),
+                          "trips_each": [x["trips"] for x in runs], "unmatched": sum(x["unmatched"] for x in runs),
+                          "wire_ms": _pct(pooled["wire_ms"]), "ros_path_ms": _pct(pooled["ros_ms"]),
+                          "legs_ms": {"sv_in": _pct(pooled["sv_in_ms"]), "relay": _pct(pooled["relay_ms"]),
+                                      "goose_out": _pct(pooled["goose_out_ms"])},
+                          "goal_p99_ms": GOAL_P99_MS, "capture": r["capture"],
+                          "test_set": [x["test_set"] for x in runs],
+                          "ied_sv_subscriber": [x["ied"].get("sv_subscriber") for x in runs],
+                          "ied_cpu_pct_of_one_core": [x["ied"].get("cpu_pct_of_one_core") for x in runs],
                           "wall_s": round(time.monotonic() - started, 1)}), flush=True)
 
 
@@ -419,7 +432,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=5.0, help="graph: seconds of stream per run")
     p.add_argument("--no-record", dest="record", action="store_false",
                    help="graph: run without the MCAP recorder (see README: it falls behind on two cores)")
-    p.add_argument("--shots", type=int, default=200, help="trips: shots the test set plays")
+    p.add_argument("--shots", type=int, default=100, help="trips: shots the test set plays in a run")
+    p.add_argument("--trip-runs", type=int, default=3, help="trips: runs (IED sessions) pooled per relays file")
     p.add_argument("--relays", type=Path, action="append", default=None,
                    help="trips: a relays file (repeat for several; default: the quadrilateral, then the three); "
                         "graph: the last one given")
