@@ -77,7 +77,7 @@ class SvPublisherNode(Node):
         self._wake = threading.Condition()
         self.sent = 0
         self.lateness_ns: list[int] = []
-        self.wire = LinkWorker(self.link, self._send, "sv_send", wake=self._notify)
+        self.wire = LinkWorker(self.link, self._send, "sv_send", wake=self._wake)
         self.wire.start()
         self.create_subscription(SampledValues, topics.SAMPLED_VALUES, self._on_batch, topics.SAMPLED_VALUES_QOS,
                                  raw=True)
@@ -125,10 +125,6 @@ class SvPublisherNode(Node):
         return {"frames": self.sent, "late_frames": self.mu.late_frames if self.mu else 0,
                 "lateness_us": {"p50": round(float(np.percentile(late, 50)), 1),
                                 "p99": round(float(np.percentile(late, 99)), 1), "max": round(float(late.max()), 1)}}
-
-    def _notify(self) -> None:
-        with self._wake:
-            self._wake.notify()
 
     def destroy_node(self) -> None:
         self.wire.stop()  # also without finish() (a node made and destroyed in a test)

@@ -192,11 +192,11 @@ class RawLink:
 
 class LinkWorker:
     """A node's thread on a raw link: `start()` it, read `stopping` in its loop; `stop()` (from finish and
-    from destroy_node, once or twice) sets it, wakes the thread if it waits on a condition of its own, joins
-    it and closes the link."""
+    from destroy_node, once or twice) sets it, notifies `wake`, the condition the thread waits on if it has
+    one, joins it and closes the link."""
 
     def __init__(self, link: RawLink, target: Callable[[], None], name: str,
-                 wake: Callable[[], None] | None = None) -> None:
+                 wake: threading.Condition | None = None) -> None:
         self.link = link
         self._event = threading.Event()
         self._wake = wake
@@ -212,7 +212,8 @@ class LinkWorker:
     def stop(self) -> None:
         self._event.set()
         if self._wake is not None:
-            self._wake()
+            with self._wake:
+                self._wake.notify()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout=1.0)
         self.link.close()

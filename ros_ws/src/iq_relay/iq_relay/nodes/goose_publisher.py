@@ -100,7 +100,7 @@ class GoosePublisherNode(Node):
         with self._lock:
             for blk in self.blocks.values():
                 self._send(blk, blk.state.first(time.monotonic_ns()))
-        self.wire = LinkWorker(self.link, self._repeat, "goose_repeat", wake=self._wake)
+        self.wire = LinkWorker(self.link, self._repeat, "goose_repeat", wake=self._lock)
         self.wire.start()
         self.create_subscription(Trip, topics.TRIPS, lambda m: self._on_trip(m, False), topics.EVENTS_QOS)
         self.create_subscription(Trip, topics.TEST_TRIPS, lambda m: self._on_trip(m, True), topics.EVENTS_QOS)
@@ -161,10 +161,6 @@ class GoosePublisherNode(Node):
                     self._send(blk, blk.state.repeat_if_due(now))
                 due = min(b.state.schedule.next_due_ns or now + 10**9 for b in self.blocks.values())
                 self._lock.wait(max(due - time.monotonic_ns(), 0) / 1e9)
-
-    def _wake(self) -> None:
-        with self._lock:
-            self._lock.notify()
 
     def destroy_node(self) -> None:
         self.wire.stop()  # also without finish() (a node made and destroyed in a test)
