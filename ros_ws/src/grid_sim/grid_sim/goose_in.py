@@ -27,10 +27,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from iq_common.iec61850.goose import CLOCK_NOT_SYNCHRONIZED
+
 __all__ = ["GooseSubscription", "GooseVerdict", "GooseTripListener", "GooseInput"]
 
 _ST_NUM_HALF = 2**31  # stNum INT32U: "newer" is ahead by less than half the range
-_CLOCK_NOT_SYNCHRONIZED = 0x20  # UtcTime quality (IEC 61850-8-1): the publisher's clock is not synchronised
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,7 @@ class GooseTripListener:
         # t is the time of the state's change: a repeat (sqNum > 0) is later than it by design; the first
         # message of a state (sqNum 0) must arrive within its TAL of it, else it was held back or replayed.
         # t can be judged only when the publisher says its clock is synchronised (UtcTime quality, 8-1).
-        synchronised = not msg.t_quality & _CLOCK_NOT_SYNCHRONIZED
+        synchronised = not msg.t_quality & CLOCK_NOT_SYNCHRONIZED
         if msg.tal_ms <= 0 or (synchronised and msg.sq_num == 0
                                and now_ns - msg.t_ns > (msg.tal_ms + self.clock_skew_ms) * 1e6):
             age_ms = (now_ns - msg.t_ns) / 1e6
