@@ -27,13 +27,6 @@ from _procs import HostLink, bag_trips, netns_up, own_domain
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 IED_SIDE = ("iq_relay.nodes.sv_subscriber", "iq_relay.nodes.relay", "iq_relay.nodes.goose_publisher")
-RUN = """
-import json, sys
-from iq_relay.launch import NodeSpec, run
-specs = [NodeSpec(**{**d, "args": tuple(d["args"]), "remaps": tuple(tuple(r) for r in d["remaps"])})
-         for d in json.loads(sys.argv[1])]
-sys.exit(run(specs, False))
-"""
 
 
 @pytest.fixture
@@ -49,6 +42,7 @@ def _dds(domain: str, peer: str) -> dict[str, str]:
 def test_merging_unit_and_ied_on_two_hosts_close_the_loop_over_the_wire(bus: HostLink, tmp_path: Path) -> None:
     from iq_common.runs import new_run_id
     from iq_lab.graph import build_parser, default_graph, set_process_bus_args
+    from iq_relay.launch import specs_to_json
     from iq_relay.settings_file import DEFAULT_RELAYS_FILE, load_relays
 
     doc = yaml.safe_load(DEFAULT_RELAYS_FILE.read_text())
@@ -72,17 +66,18 @@ def test_merging_unit_and_ied_on_two_hosts_close_the_loop_over_the_wire(bus: Hos
                 params[key] = bus.ns_if if side else bus.host_if
         # The IED side runs until it is stopped: its input node stands for its end (run() ends with such nodes).
         ends = n.ends_run or n.module == "iq_relay.nodes.sv_subscriber"
-        (ied if side else mu).append(dataclasses.asdict(dataclasses.replace(n, params=params, ends_run=ends)))
+        (ied if side else mu).append(dataclasses.replace(n, params=params, ends_run=ends))
     with own_domain() as env:
         domain = env["ROS_DOMAIN_ID"]
         ied_env = {**env, **_dds(domain, bus.host_addr)}
         mu_env = {**env, **_dds(domain, bus.ns_addr)}
         received_before = bus.host_bytes("rx")
-        ied_proc = subprocess.Popen(["ip", "netns", "exec", bus.ns, sys.executable, "-c", RUN, json.dumps(ied)],
+        ied_proc = subprocess.Popen(["ip", "netns", "exec", bus.ns, sys.executable, "-m", "iq_relay.launch",
+                                     specs_to_json(ied)],
                                     env=ied_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
-            done = subprocess.run([sys.executable, "-c", RUN, json.dumps(mu)], env=mu_env, capture_output=True,
-                                  text=True, timeout=100)
+            done = subprocess.run([sys.executable, "-m", "iq_relay.launch", specs_to_json(mu)], env=mu_env,
+                                  capture_output=True, text=True, timeout=100)
         finally:
             ied_proc.terminate()
             ied_out, ied_err = ied_proc.communicate(timeout=60)

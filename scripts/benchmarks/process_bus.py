@@ -252,15 +252,6 @@ class _Listener:
         self.context.try_shutdown()
 
 
-_IED = """
-import json, sys
-from iq_relay.launch import NodeSpec, run
-specs = [NodeSpec(**{**d, "args": tuple(d["args"]), "remaps": tuple(tuple(r) for r in d["remaps"])})
-         for d in json.loads(sys.argv[1])]
-sys.exit(run(specs, False, report_cpu=True))
-"""
-
-
 def _trip_run(out: Path, relays_file: Path, args: argparse.Namespace) -> dict:
     import dataclasses
 
@@ -269,7 +260,7 @@ def _trip_run(out: Path, relays_file: Path, args: argparse.Namespace) -> dict:
     from iq_common.runs import new_run_id
     from iq_common.timebase import epoch_now_ns
     from iq_lab.graph import goose_blocks, ied_wire_nodes
-    from iq_relay.launch import relay_nodes
+    from iq_relay.launch import relay_nodes, specs_to_json
     from iq_relay.settings_file import load_relays
 
     rate = float(sv.profile_rate_hz(args.profile, 50.0))
@@ -293,7 +284,7 @@ def _trip_run(out: Path, relays_file: Path, args: argparse.Namespace) -> dict:
         os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # this process's listener joins the IED's domain
         listener = _Listener()
         ied_env = {**env, **({"IQ_LAB_RT_PRIORITY": str(args.rt_priority)} if args.rt_priority else {})}
-        ied = subprocess.Popen([sys.executable, "-c", _IED, json.dumps([dataclasses.asdict(s) for s in specs])],
+        ied = subprocess.Popen([sys.executable, "-m", "iq_relay.launch", specs_to_json(specs), "--report-cpu"],
                                env=ied_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             deadline = time.monotonic() + 120.0

@@ -29,7 +29,8 @@ from iq_common.runs import new_run_id
 from iq_common.supervisor import ProcessSpec, supervise
 
 __all__ = ["NodeSpec", "NodeModule", "NODE_CLASSES", "Relay", "DEFAULT_RELAYS", "consumer_nodes", "relay_nodes",
-           "consumers", "expected_elements", "run", "run_in_own_domain", "prepare_out_dir", "EXIT_REFUSED"]
+           "consumers", "expected_elements", "run", "run_in_own_domain", "prepare_out_dir", "specs_to_json", "main",
+           "EXIT_REFUSED"]
 
 
 @dataclass(frozen=True)
@@ -269,3 +270,25 @@ def run_in_own_domain(label: str, out_dir: Path, make: Callable[[], Sequence[Nod
         claim.release()
     print(f"{label}: files in {out_dir}: " + ", ".join(sorted(p.name for p in out_dir.iterdir())), file=sys.stderr)
     return code
+
+
+def specs_to_json(nodes: Sequence[NodeSpec]) -> str:
+    """Node specs as the command line of `python -m iq_relay.launch` takes them."""
+    return json.dumps([dataclasses.asdict(n) for n in nodes])
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m iq_relay.launch SPECS_JSON [--report-cpu]`: run part of a graph, each node its own
+    supervised process, until its nodes that end the run have ended; for a second host (a network namespace
+    in the tests) or a benchmark's IED. SPECS_JSON is `specs_to_json`'s."""
+    p = argparse.ArgumentParser(prog="python -m iq_relay.launch", description=main.__doc__)
+    p.add_argument("specs", help="the node specs, as specs_to_json gives them")
+    p.add_argument("--report-cpu", action="store_true", help="print each node process's CPU use at the end")
+    args = p.parse_args(argv)
+    nodes = [NodeSpec(**{**d, "args": tuple(d["args"]), "remaps": tuple(tuple(r) for r in d["remaps"])})
+             for d in json.loads(args.specs)]
+    return run(nodes, False, args.report_cpu)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
