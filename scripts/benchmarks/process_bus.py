@@ -54,7 +54,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -65,6 +64,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from _procs import own_domain  # noqa: E402
+from _ros import Spinner  # noqa: E402
 from iq_common.iec61850 import sv  # noqa: E402
 from iq_common.iec61850.goose import decode_goose  # noqa: E402
 from iq_common.iec61850.link import ETHERTYPE_GOOSE, ETHERTYPE_SV, ethertype_of  # noqa: E402
@@ -199,22 +199,16 @@ def _test_set(iface: str, profile: str, v: np.ndarray, i: np.ndarray, starts: li
     result.put({"frames": len(frames), "send_lateness_us": _pct(np.array(late) / 1e3, 1)})
 
 
-class _Listener:
+class _Listener(Spinner):
     """The ROS side of the measurement: SampledValues batches (first sample, length, DDS source time) and
-    Trips (DDS source and reception times), on a thread of its own."""
+    Trips (DDS source and reception times), on a thread of its own (`with _Listener() as listener:`)."""
 
     def __init__(self) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-
         from iq_common import sv_cdr, topics
         from iq_msgs.msg import SampledValues, StreamProgress, Trip
 
+        super().__init__("bench_listener")
         self._sv_cdr = sv_cdr
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = Node("bench_listener", context=self.context)
         self.batches: list[tuple[int, int, int]] = []
         self.trips: list[tuple[str, str, tuple[str, ...], int, bool, int, int]] = []
         self.ready: set[str] = set()
@@ -223,15 +217,6 @@ class _Listener:
         self.node.create_subscription(Trip, topics.TRIPS, self._on_trip, topics.EVENTS_QOS)
         self.node.create_subscription(StreamProgress, topics.STREAM_PROGRESS,
                                       lambda m: self.ready.add(m.consumer), topics.EVENTS_QOS)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
 
     def _on_batch(self, data: bytes, info: dict) -> None:
         f = self._sv_cdr.decode(data, samples=False)
@@ -242,14 +227,6 @@ class _Listener:
         self.trips.append((m.relay_id, m.element, tuple(m.loops), int(m.sample), bool(m.operate),
                            int(info["source_timestamp"]), int(info["received_timestamp"])))
 
-    def subscribers(self, topic: str) -> int:
-        return self.node.count_subscribers(topic)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self.node.destroy_node()
-        self.context.try_shutdown()
 
 
 def _trip_run(out: Path, relays_file: Path, args: argparse.Namespace) -> dict:
@@ -282,35 +259,37 @@ def _trip_run(out: Path, relays_file: Path, args: argparse.Namespace) -> dict:
                                     "0x88b8", "-w", str(pcap)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     with own_domain() as env:
         os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # this process's listener joins the IED's domain
-        listener = _Listener()
-        ied_env = {**env, **({"IQ_LAB_RT_PRIORITY": str(args.rt_priority)} if args.rt_priority else {})}
-        ied = subprocess.Popen([sys.executable, "-m", "iq_relay.launch", specs_to_json(specs), "--report-cpu"],
-                               env=ied_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            deadline = time.monotonic() + 120.0
-            while not ("sv_subscriber" in listener.ready and listener.subscribers(topics.TRIPS) >= 2):
-                if ied.poll() is not None or time.monotonic() > deadline:
-                    raise SystemExit(f"process-bus: the IED did not come up:\n{ied.communicate()[1][-3000:]}")
-                time.sleep(0.1)
-            time.sleep(1.0)  # the capture and the GOOSE first states
-            spawn = multiprocessing.get_context("spawn")
-            go: multiprocessing.Queue = spawn.Queue()
-            done: multiprocessing.Queue = spawn.Queue()
-            player = spawn.Process(target=_test_set, args=(args.interface, args.profile, shot.v, shot.i,
-                                                          [k * spacing for k in range(args.shots)], epoch, go, done))
-            player.start()
-            assert done.get(timeout=600) == "ready"
-            go.put((int((time.time_ns() - epoch) * rate / 1e9) // int(rate) + 2) * int(rate))  # a whole second on
-            played = done.get(timeout=args.shots * spacing / rate + 300)
-            player.join(timeout=30)
-            time.sleep(1.0)  # the last trips' GOOSE and their repeats
-        finally:
-            ied.terminate()
-            ied_out, ied_err = ied.communicate(timeout=60)
-            listener.close()
-            if capture is not None:
-                capture.terminate()
-                capture.wait(timeout=30)
+        with _Listener() as listener:
+            ied_env = {**env, **({"IQ_LAB_RT_PRIORITY": str(args.rt_priority)} if args.rt_priority else {})}
+            ied = subprocess.Popen([sys.executable, "-m", "iq_relay.launch", specs_to_json(specs), "--report-cpu"],
+                                   env=ied_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            try:
+                deadline = time.monotonic() + 120.0
+                while not ("sv_subscriber" in listener.ready and listener.node.count_subscribers(topics.TRIPS) >= 2):
+                    if ied.poll() is not None or time.monotonic() > deadline:
+                        err = ied.communicate()[1][-3000:]
+                        raise SystemExit(f"process-bus: the IED did not come up:\n{err}")
+                    time.sleep(0.1)
+                time.sleep(1.0)  # the capture and the GOOSE first states
+                spawn = multiprocessing.get_context("spawn")
+                go: multiprocessing.Queue = spawn.Queue()
+                done: multiprocessing.Queue = spawn.Queue()
+                starts = [k * spacing for k in range(args.shots)]
+                player = spawn.Process(target=_test_set, args=(args.interface, args.profile, shot.v, shot.i, starts,
+                                                              epoch, go, done))
+                player.start()
+                assert done.get(timeout=600) == "ready"
+                # The first shot at a whole second of the stream, two on from now.
+                go.put((int((time.time_ns() - epoch) * rate / 1e9) // int(rate) + 2) * int(rate))
+                played = done.get(timeout=args.shots * spacing / rate + 300)
+                player.join(timeout=30)
+                time.sleep(1.0)  # the last trips' GOOSE and their repeats
+            finally:
+                ied.terminate()
+                ied_out, ied_err = ied.communicate(timeout=60)
+                if capture is not None:
+                    capture.terminate()
+                    capture.wait(timeout=30)
     if ied.returncode not in (0, 130, -15):
         raise SystemExit(f"process-bus: the IED failed ({ied.returncode}):\n{ied_err[-3000:]}")
     return _transfer(pcap, listener, goose_blocks(relays), rate, epoch) | {
