@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from iq_common.iec61850.sv import from_counts
+from iq_common.iec61850.sv import SvFrame, from_counts
 from iq_relay.stream import SampleBatch
 
 __all__ = ["SvAssembler", "combine_quality", "AssemblerStats"]
@@ -178,6 +178,14 @@ class SvAssembler:
             self._last = (counter, cnt, now_ns)
             if o.n >= self.batch_samples:
                 out.append(self._close())
+        return out
+
+    def feed_frame(self, frame: SvFrame, now_ns: int) -> list[SampleBatch]:
+        """A decoded frame's ASDUs, in order, received at now_ns; the batches they complete."""
+        out: list[SampleBatch] = []
+        for a in frame.asdus:
+            out += self.feed(sv_id=a.sv_id, smp_cnt=[a.smp_cnt], conf_rev=a.conf_rev, values=a.values[None, :],
+                             quality=a.quality[None, :], simulation=frame.simulation, now_ns=now_ns)
         return out
 
     def flush(self) -> list[SampleBatch]:

@@ -234,10 +234,7 @@ def capture_items(path: Path, batch_size: int, damage: list[str], fault_at_s: fl
 
     def batches() -> Iterator[SampleBatch]:
         for t_ns, frame in frames:
-            for a in frame.asdus:
-                yield from assembler.feed(sv_id=a.sv_id, smp_cnt=[a.smp_cnt], conf_rev=a.conf_rev,
-                                          values=a.values[None, :], quality=a.quality[None, :],
-                                          simulation=frame.simulation, now_ns=t_ns)
+            yield from assembler.feed_frame(frame, t_ns)
         yield from assembler.flush()
         damage.extend(assembler.stats.notes)
 

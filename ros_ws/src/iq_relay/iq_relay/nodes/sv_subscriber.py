@@ -147,11 +147,8 @@ class SvSubscriberNode(Node):
                     continue
                 if not self._selected(frame):
                     continue
-                for a in frame.asdus:
-                    batches += self.assembler.feed(sv_id=a.sv_id, smp_cnt=[a.smp_cnt], conf_rev=a.conf_rev,
-                                                   values=a.values[None, :], quality=a.quality[None, :],
-                                                   simulation=frame.simulation, now_ns=now_ns)
-                    self._smp_synch = a.smp_synch
+                batches += self.assembler.feed_frame(frame, now_ns)
+                self._smp_synch = frame.asdus[-1].smp_synch
             self._publish(batches)
 
     def _publish(self, batches: Sequence[SampleBatch]) -> None:
