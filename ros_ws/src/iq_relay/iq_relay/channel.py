@@ -61,6 +61,8 @@ class RelayChannel:
         self.kind = kind
         self.values = {**default_values(kind), **(values or {})}
         self.stall_timeout_s = stall_timeout_s
+        # The trips as published ((element, test): (loops operating, criterion)): what a restart must release.
+        self._standing: dict[tuple[str, bool], tuple[set[str], str | None]] = {}
         self._configure(build_settings(kind, self.values, fs_hz))
 
     def _configure(self, settings: Any) -> None:
@@ -68,9 +70,7 @@ class RelayChannel:
         self.element = self.relay_kind.element(settings)
         self.guard = StreamGuard(rearm_samples=self.relay_kind.arm_samples(settings), stall_timeout_s=self.stall_timeout_s)
         self._origin: int | None = None  # stream sample of the element's sample 0
-        # The trips as published ((element, test): (loops operating, criterion)): what a restart must release.
         # New settings make a new element: trips of the old one still standing are released too.
-        self._standing: dict[tuple[str, bool], tuple[set[str], str | None]] = getattr(self, "_standing", {})
         self._release_pending = any(loops for loops, _ in self._standing.values())
 
     @property
