@@ -71,7 +71,7 @@ class RelayChannel:
         self.guard = StreamGuard(rearm_samples=self.relay_kind.arm_samples(settings), stall_timeout_s=self.stall_timeout_s)
         self._origin: int | None = None  # stream sample of the element's sample 0
         # New settings make a new element: trips of the old one still standing are released too.
-        self._release_pending = any(loops for loops, _ in self._standing.values())
+        self._release_pending = True  # _releases: a reset for each trip still standing, if any
 
     @property
     def criterion(self) -> str:
@@ -96,7 +96,7 @@ class RelayChannel:
     def restart(self) -> None:
         self.element.reset()
         self._origin = None
-        self._release_pending = any(loops for loops, _ in self._standing.values())
+        self._release_pending = True  # _releases: a reset for each trip still standing, if any
 
     def _releases(self, sample: int) -> tuple[Decision, ...]:
         """Resets of every trip still standing as published, at `sample`: after a restart the element
