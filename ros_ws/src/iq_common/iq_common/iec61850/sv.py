@@ -51,7 +51,8 @@ from iq_common.errors import LabError
 from iq_common.iec61850 import _ber, _frame
 
 __all__ = ["SvConfigError", "SvDecodeError", "SvEncodeError", "SvProfile", "PROFILES", "profile_rate_hz", "SvConfig",
-           "SvEncoder", "SvAsdu", "SvFrame", "decode_sv", "SvStreamDecoder", "to_counts", "from_counts", "DATA_SET", "N_CHANNELS",
+           "SvEncoder", "SvAsdu", "SvFrame", "decode_sv", "SvStreamDecoder", "to_counts", "from_counts", "DATA_SET",
+           "N_CHANNELS",
            "CURRENT_A_PER_COUNT", "VOLTAGE_V_PER_COUNT", "INT32_MIN", "INT32_MAX", "DEFAULT_SV_DST_MAC",
            "SMP_SYNCH_NONE", "SMP_SYNCH_LOCAL", "SMP_SYNCH_GLOBAL",
            "VALIDITY_MASK", "VALIDITY_GOOD", "VALIDITY_INVALID", "VALIDITY_QUESTIONABLE", "OVERFLOW", "OUT_OF_RANGE",
@@ -473,8 +474,9 @@ class _Layout:
 
 class SvStreamDecoder:
     """decode_sv for the frames of one stream: the same result, frame for frame, and about 2.5 times faster
-    (measured here: 12 µs against 30 µs a 9-2LE frame) on a frame laid out as the last one decoded in full (same size, same bytes outside smpCnt, refrTm,
-    smpSynch and seqData), which is every frame of a steady stream. Any other frame is decoded in full (and
+    (measured here: 12 µs against 30 µs a 9-2LE frame) on a frame laid out as the last one decoded in full
+    (same size, same bytes outside smpCnt, refrTm, smpSynch and seqData), which is every frame of a steady
+    stream. Any other frame is decoded in full (and
     refused as decode_sv refuses it); a valid one becomes the layout the next frames are compared with."""
 
     def __init__(self) -> None:
