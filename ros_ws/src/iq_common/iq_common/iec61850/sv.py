@@ -476,8 +476,8 @@ class SvStreamDecoder:
     """decode_sv for the frames of one stream: the same result, frame for frame, and about 2.5 times faster
     (measured here: 12 µs against 30 µs a 9-2LE frame) on a frame laid out as the last one decoded in full
     (same size, same bytes outside smpCnt, refrTm, smpSynch and seqData), which is every frame of a steady
-    stream. Any other frame is decoded in full (and
-    refused as decode_sv refuses it); a valid one becomes the layout the next frames are compared with."""
+    stream. Any other frame is decoded in full (and refused as decode_sv refuses it); a valid one becomes the
+    layout the next frames are compared with."""
 
     def __init__(self) -> None:
         self._layout: _Layout | None = None
