@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import random
 import re
+import struct
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -133,6 +135,59 @@ def test_every_bit_flip_in_the_header_and_the_first_schema_record_costs_no_messa
             report = load_bag(path)
             assert report.records == sorted(written, key=lambda r: r.log_time_ns), (at, bit, report.problems)
             assert all("truncated" not in str(p) for p in report.problems), (at, bit, report.problems)
+
+
+def _top_level(data: bytes) -> list[tuple[int, int]]:
+    """(position, opcode) of each record of a good file, from the Header on."""
+    out, pos = [], 8
+    while pos < len(data) - 8:
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        out.append((pos, opcode))
+        pos += 9 + length
+    return out
+
+
+def _misleading_header(good: bytes, put: Callable[[bytearray, int], None]) -> bytes:
+    """The Header's profile length (bytes 17..20) pointed into the first MessageIndex record's entries (which
+    no reading needs), where `put(data, X)` writes the library length that ends the fields at a place of its
+    choice; the Header's length field is intact."""
+    index = next(pos for pos, opcode in _top_level(good) if opcode == 0x07)
+    x = index + 9 + 2 + 4  # channel id, then the entries' byte length: X is in the first entry
+    data = bytearray(good)
+    struct.pack_into("<I", data, 17, x - 21)
+    put(data, x)
+    return bytes(data)
+
+
+def test_a_header_whose_fields_point_at_a_lone_record_is_skipped_by_its_length(small_bag: SmallBag) -> None:
+    # The CI failure behind this: the flipped profile length pointed at message padding that read as one
+    # record; the reader read on from there and lost 25 of 402 messages. Here the fields end at a private
+    # record of 1 byte, followed by no record; the length field points at the schema that truly follows.
+    def lone_record(data: bytearray, x: int) -> None:
+        struct.pack_into("<IBQB", data, x, 0, 0x80, 1, 0xFF)  # library length 0, then opcode 0x80, 1 byte
+    path = small_bag.root / "misleading.mcap"
+    path.write_bytes(_misleading_header(small_bag.data, lone_record))
+    report = load_bag(path)
+    assert report.records == sorted(small_bag.written, key=lambda r: r.log_time_ns)
+    (problem,) = report.problems
+    assert "Header record at byte 8" in problem.detail and "skipped it" in problem.detail
+
+
+def test_a_header_whose_fields_point_at_a_later_true_record_reads_on_from_the_nearer_one(
+        small_bag: SmallBag) -> None:
+    # Both the fields and the length field end where a run of whole records starts: the nearer start (the
+    # schema after the Header) loses nothing, the other (a chunk further on) would lose what lies between.
+    chunks = [pos for pos, opcode in _top_level(small_bag.data) if opcode == 0x06]
+
+    def to_a_later_chunk(data: bytearray, x: int) -> None:
+        target = next(c for c in chunks if c > x + 4)
+        struct.pack_into("<I", data, x, target - (x + 4))
+    path = small_bag.root / "misleading.mcap"
+    path.write_bytes(_misleading_header(small_bag.data, to_a_later_chunk))
+    report = load_bag(path)
+    assert report.records == sorted(small_bag.written, key=lambda r: r.log_time_ns)
+    (problem,) = report.problems
+    assert "Header record at byte 8" in problem.detail and "skipped it" in problem.detail
 
 
 # End to end: the replay command on damaged bags, each run on a ROS domain of its own (a few at once).

@@ -176,6 +176,18 @@ class _File:
             return bytes(self.buf[start + 4:start + 4 + n]) in _COMPRESSIONS
         return True
 
+    def run_of_whole(self, pos: int, most: int = 4) -> int:
+        """How many whole records follow one another from `pos` on, up to `most` (the file's end or the
+        footer counts as the rest of them)."""
+        for n in range(most):
+            head = self.head(pos)
+            if pos == self.size or (head is not None and head[0] == Opcode.FOOTER and self.whole(pos)):
+                return most
+            if head is None or not self.whole(pos):
+                return n
+            pos += _HEAD.size + head[1]
+        return most
+
     def resumes_at(self, pos: int) -> bool:
         """A record after damage: whole, and followed by a whole record, the end magic or the file's end."""
         head = self.head(pos)
@@ -260,18 +272,23 @@ def _footer(f: _File, pos: int, length: int) -> tuple[list[Item], int | None]:
 
 def _framing(f: _File, pos: int, opcode: int, length: int) -> tuple[int | None, list[Item], int | None]:
     """How many bytes the record at `pos` has (None: not to be read), what is wrong with it, and where
-    the next record starts. Its length field and its fields' own size agree, or the one a whole record
-    follows wins (a few bytes of padding are allowed); else reading resumes at the next whole record."""
+    the next record starts. Its length field and its fields' own size agree, or the one more whole
+    records follow wins (a few bytes of padding are allowed); else reading resumes at the next whole record."""
     name = _record_name(opcode)
     end = pos + _HEAD.size + length
     size = f.fields_size(pos, opcode, length)
     fields_end = None if size is None else pos + _HEAD.size + size
     if size == length or (size is not None and 0 < length - size <= _MAX_PADDING and f.whole(end)):
         return length, [], end
-    if fields_end is not None and f.whole(fields_end):
-        return size, [Damage(f"damaged {name} at byte {pos}: its length field (bytes {pos + 1}..{pos + 8}) says "
-                             f"{length} bytes, its fields take {size}; read on after them")], fields_end
-    if end <= f.size and f.whole(end):
+    # Either the length field or a field's own length is damaged, and the next record starts where the
+    # other one points. Both may land on something that reads as a record (a flipped string length in the
+    # Header pointed 16 kB on, where a message's uninitialised CDR padding happened to look like one): the
+    # true one is followed by more whole records; of two true ones the nearer skips nothing.
+    ends = [e for e in (fields_end, end) if e is not None and f.whole(e)]
+    if ends:
+        if max(ends, key=lambda e: (f.run_of_whole(e), -e)) == fields_end:
+            return size, [Damage(f"damaged {name} at byte {pos}: its length field (bytes {pos + 1}..{pos + 8}) "
+                                 f"says {length} bytes, its fields take {size}; read on after them")], fields_end
         fit = "do not fit" if size is None or size > length else f"take {size}, far less than"
         return None, [Damage(f"damaged {name} at byte {pos}: its fields {fit} its {length} bytes; skipped it")], end
     why = (f"a {name} at byte {pos} claims {length} bytes, the file has {f.size - pos - _HEAD.size} left"
