@@ -95,13 +95,17 @@ class RelayNode(Node):
         self._state_pub = self.create_publisher(RelayState, topics.RELAY_STATE, topics.STATE_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._progress_pub = self.create_publisher(StreamProgress, topics.STREAM_PROGRESS, topics.EVENTS_QOS)
-        self.create_subscription(SampledValues, topics.SAMPLED_VALUES, self._on_batch, topics.SAMPLED_VALUES_QOS,
-                                 raw=True)
+        self._sv_sub = self.create_subscription(SampledValues, topics.SAMPLED_VALUES, self._on_batch,
+                                                topics.SAMPLED_VALUES_QOS, raw=True)
         wall_timer(self, 0.02, self._check_stall)  # wall time: a stalled stream does not advance the sim clock
         wall_timer(self, 1.0, self._publish_diagnostics)  # stamped on the node's (sim) clock
-        if self._common["report_progress"]:
-            # "ready": announced before any data, so the simulator can wait for every relay.
-            self._publish_progress()
+        # "ready" (progress at sample 0) is announced before any data, so the producer can wait for every
+        # relay, and only once this subscription has matched a publisher of the stream: a producer that sees
+        # the relay matched may be seen by it only later (discovery is pairwise and one-sided at a time), and
+        # what it publishes meanwhile is dropped by the relay's reader. Seen: a relay behind the process-bus
+        # IED that missed the first 0.3 s and decided 1100 samples late.
+        self._announced = False
+        self._announce_ready()
 
     # --- settings -----------------------------------------------------------------------------
     def _check_settings(self, values: Mapping[str, Any]) -> Mapping[str, Any]:
@@ -191,10 +195,17 @@ class RelayNode(Node):
         self._progress_pub.publish(msg)
 
     # --- supervision ------------------------------------------------------------------------------
+    def _announce_ready(self) -> None:
+        if not self._announced and self._sv_sub.get_publisher_count() > 0:
+            self._announced = True
+            if self._common["report_progress"]:
+                self._publish_progress()
+
     def _check_stall(self) -> None:
+        self._announce_ready()
         # Progress not yet reported (the stream paused or ended between two reports) goes out now:
         # a producer in max pacing waits for it, and the end of a stream is rarely on a report.
-        if self._common["report_progress"] and self._next_sample > self._reported:
+        if self._common["report_progress"] and self._announced and self._next_sample > self._reported:
             self._publish_progress()
         reason = self.channel.check_stall(time.monotonic())
         if reason is not None:

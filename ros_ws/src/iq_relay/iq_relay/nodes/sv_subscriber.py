@@ -62,6 +62,9 @@ _PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("expect_subscribers", 0, "announce ready (StreamProgress, not gating) only once this many subscribe "
                                        "to the published stream: the relays are listening before the plant starts",
               (0, 1000), read_only=True),
+    ParamSpec("expect_ready", [""], "node names whose ready announcement (StreamProgress) must be heard too "
+                                    "before this one announces: the relays see this publisher, not only it them",
+              read_only=True),
 )
 
 
@@ -85,6 +88,9 @@ class SvSubscriberNode(Node):
         self._pub = self.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._ready_pub = self.create_publisher(StreamProgress, topics.STREAM_PROGRESS, topics.EVENTS_QOS)
+        self._waiting_for = {name for name in p["expect_ready"] if name}
+        if self._waiting_for:
+            self.create_subscription(StreamProgress, topics.STREAM_PROGRESS, self._on_progress, topics.EVENTS_QOS)
         self.decoder = sv.SvStreamDecoder()  # decode_sv, faster on a steady stream's frames
         self.link = RawLink(str(p["interface"]), ethertypes=(0x88BA,))  # a LabError naming the interface
         self.wire = LinkWorker(self.link, self._receive, "sv_receive")
@@ -92,8 +98,12 @@ class SvSubscriberNode(Node):
         wall_timer(self, 1.0, self._diagnose)
         wall_timer(self, 0.05, self._announce)
 
+    def _on_progress(self, msg: StreamProgress) -> None:
+        if msg.run_id == str(self._p["run_id"]):
+            self._waiting_for.discard(msg.consumer)
+
     def _announce(self) -> None:
-        if self._pub.get_subscription_count() >= int(self._p["expect_subscribers"]):
+        if not self._waiting_for and self._pub.get_subscription_count() >= int(self._p["expect_subscribers"]):
             self._ready_pub.publish(StreamProgress(run_id=str(self._p["run_id"]), consumer=self.get_name(),
                                                    next_sample=NOT_GATING))
 
