@@ -102,3 +102,27 @@ def test_a_setting_out_of_range_is_refused_with_the_reason() -> None:
             assert not result.successful and "criterion" in result.reason
         finally:
             node.destroy_node()
+
+
+def test_the_relay_says_it_is_ready_only_once_it_hears_a_publisher_of_the_stream() -> None:
+    # Its ready announcement lets a producer start the stream: announced while the relay's reader has not
+    # yet matched the producer's writer, the first batches would be dropped by the reader.
+    relay = start("iq_relay.nodes.relay", "quad", "--ros-args", "-r", "__node:=quad_ready_under_test")
+    try:
+        with Spinner("ready_probe") as s:
+            progress = s.collect(topics.STREAM_PROGRESS, StreamProgress, topics.EVENTS_QOS)
+            s.wait_for(lambda: any(i.node_name == "quad_ready_under_test"
+                                   for i in s.node.get_publishers_info_by_topic(topics.STREAM_PROGRESS)),
+                       30, "the relay to come up")
+            time.sleep(1.0)  # 50 of its 20 ms checks
+            before = snapshot(progress, s.lock)
+            pub = s.node.create_publisher(SampledValues, topics.SAMPLED_VALUES, topics.SAMPLED_VALUES_QOS)
+            s.wait_for(lambda: bool(progress), 10, "the ready announcement")
+            (ready,) = snapshot(progress, s.lock)[:1]
+            del pub
+    finally:
+        relay.send_signal(2)
+        code, _, err = finish(relay)
+    assert code == 130, err
+    assert before == []
+    assert ready.consumer == "quad_ready_under_test" and ready.next_sample == 0
