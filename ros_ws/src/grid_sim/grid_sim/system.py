@@ -221,8 +221,18 @@ def operating_point(system: TestSystem) -> OperatingPoint:
         v1, i1, _ = state(delta)
         return 3.0 * (v1 * i1.conjugate()).real - system.p_prefault_pu * system.s_base_va
 
-    # P rises monotonically with the load angle up to the static stability limit (< 90°).
-    delta = brentq(p_mismatch, 0.0, math.radians(89.0), xtol=1e-14, rtol=1e-14)
+    # P rises monotonically with the load angle up to the static stability limit (< 90°); a flow below the
+    # one at 0° (a reverse flow, bus 1 importing, or none: the line's losses make P(0°) slightly positive)
+    # has its angle on the other side of the remote EMF's.
+    forward = p_mismatch(0.0) < 0.0
+    lo, hi = (0.0, math.radians(89.0)) if forward else (-math.radians(89.0), 0.0)
+    if p_mismatch(lo) * p_mismatch(hi) > 0.0:
+        edge = hi if forward else lo
+        most = p_mismatch(edge) / system.s_base_va + system.p_prefault_pu
+        raise ValueError(f"no pre-fault operating point: P = {system.p_prefault_pu:g} pu is beyond what the line "
+                         f"and the grid carry at |V_bus1| = {system.v_bus1_pu:g} pu ({most:.2f} pu at a load angle "
+                         f"of {math.degrees(edge):.0f}°; SIR_g {system.sir_grid:g}, {system.line.length_km:g} km)")
+    delta = brentq(p_mismatch, lo, hi, xtol=1e-14, rtol=1e-14)
     v1, i1, v2 = state(delta)
     s1 = 3.0 * v1 * i1.conjugate()
     e_source = v1 + (system.z_source_ohm + system.z_transformer_ohm) * i1
