@@ -103,6 +103,10 @@ class GfmParameters:
     # system so that a solid close-in fault settles at i_limit (SPEC §1), see k_vi().
     virtual_impedance: bool = False
     i_threshold_pu: float = 1.0
+    # Design-space studies (iq_lab.design): the virtual impedance's X/R (None: the line's, SPEC §1's
+    # choice, tan 80.7° ≈ 6.1) and a factor on the sized gain K_vi (1: sized as above).
+    vi_x_over_r: float | None = None
+    k_vi_scale: float = 1.0
     # The virtual impedance is a true impedance: Rv i + Lv (d/dt + jω) i in the dq+ frame
     # (Lv = Xv / ω), so a DC or negative-sequence part sees the reactance an inductor gives it.
     # The quasi-static form (R + jX) i that the first build had moves the DC mode of the output
@@ -184,14 +188,18 @@ class GfmParameters:
         |v_ref| = i_limit · |Zv + Zs + Zt|, Zv = Rv (1 + j X/R).
         """
         z_out = (system.z_source_ohm + system.z_transformer_ohm) / system.z_base_ohm
-        unit = complex(1.0, math.tan(system.line_angle_rad))
+        unit = complex(1.0, self.x_over_r(system))
         target = v_ref_pu / system.i_limit_pu
         # |Rv·unit + z_out| = target, a quadratic in Rv; take its positive root.
         a = abs(unit) ** 2
         b = 2.0 * (unit.conjugate() * z_out).real
         c = abs(z_out) ** 2 - target**2
         r_v = (-b + math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
-        return r_v / (system.i_limit_pu**2 - self.i_threshold_pu**2)
+        return self.k_vi_scale * r_v / (system.i_limit_pu**2 - self.i_threshold_pu**2)
+
+    def x_over_r(self, system: TestSystem) -> float:
+        """The virtual impedance's X/R: its own, or the line's positive-sequence one (SPEC §1)."""
+        return math.tan(system.line_angle_rad) if self.vi_x_over_r is None else self.vi_x_over_r
 
 
 SG_PARAMETERS = SgParameters()
@@ -261,7 +269,7 @@ def gfm_arrays(kind: int, params: GfmParameters, system: TestSystem, op: Operati
     p[P_ITH] = params.i_threshold_pu
     p[P_WVI] = params.omega_vi
     p[P_KFFI] = params.k_ffi
-    p[P_XR] = math.tan(system.line_angle_rad)
+    p[P_XR] = params.x_over_r(system)
     p[P_WB], p[P_TC], p[P_NCTRL], p[P_VB], p[P_IB] = wb, t_c, n_ctrl, v_b, i_b
     p[P_KIN] = params.negative_zero_ratio * params.omega_c * p[P_KPC] if params.dual_sequence else 0.0
     p[P_DUAL] = float(params.dual_sequence)
