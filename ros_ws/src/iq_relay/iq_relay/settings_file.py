@@ -51,7 +51,8 @@ from iq_relay.line import LAB_LINE, ProtectedLine, nominal_fs_hz
 # The relay cores (numba, scipy) are imported where they are used: a tool's command line is checked, and
 # Ctrl-C handled, before those imports take their seconds (tests/test_cli_failures.py).
 
-__all__ = ["SettingsFileError", "DEFAULT_RELAYS_FILE", "default_relays_file", "load_relays", "derive", "dump",
+__all__ = ["SettingsFileError", "DEFAULT_RELAYS_FILE", "default_relays_file", "load_relays", "relays_of", "derive",
+           "dump",
            "relays_frequency", "main"]
 
 NOMINAL_FREQUENCIES = (50.0, 60.0)  # the power systems' nominal frequencies (IEC 60038)
@@ -200,6 +201,11 @@ def load_relays(path: str | Path, fs_hz: float | None = None) -> tuple[Relay, ..
     Every value is checked (at fs_hz, or at the rate a relay of its nominal frequency starts with);
     SettingsFileError, one line, names what is wrong."""
     return tuple(relay for relay, _ in _load(Path(path), fs_hz))
+
+
+def relays_of(doc: Mapping[str, Any], where: str = "derived settings") -> tuple[Relay, ...]:
+    """The relays of a relays document (what `derive` gives), checked as a file's are."""
+    return tuple(_entry(Path(where), name, body, None)[0] for name, body in doc.items())
 
 
 def _load(path: Path, fs_hz: float | None) -> list[tuple[Relay, dict[str, Any]]]:
