@@ -51,7 +51,7 @@ from grid_sim.emt import Record, Scenario, ScenarioError, simulate
 from grid_sim.system import DEFAULT_SYSTEM
 from iq_common.errors import LabError
 from iq_relay.channel import ChannelOutput, Decision, RelayChannel
-from iq_relay.comparison import ZONE1_REACH, CaseInfo, assemble_case, case_info, csv_record
+from iq_relay.comparison import ZONE1_REACH, CaseInfo, ComparisonRow, assemble_case, case_info, csv_record
 from iq_relay.kinds import relay_kind
 from iq_relay.launch import DEFAULT_RELAYS, Relay
 from iq_relay.settings_file import DEFAULT_RELAYS_FILE, load_relays
@@ -203,10 +203,22 @@ def run_case(case: SweepCase, traces_dir: Path | None = None, relays: Sequence[R
     record = simulate(case.scenario())
     info = _case_info(case, record)
     estimate, delta_z_s = _estimate(case, record)
+    judged, channels, first_trip = judge_record(record, info, relays)
+    rows = [SweepRow(**asdict(row), sir=case.sir, gfm_frt=case.gfm_frt) for row in judged]
+    # The report's traces are those of the lab's relay ids (a relays file without them has none).
+    if traces_dir is not None and info.inception_sample is not None and {"td21_time", "quad"} <= channels.keys():
+        _save_traces(traces_dir / f"{case.case_id}.npz", case, info, channels, first_trip, delta_z_s)
+    return CaseResult(case, rows, estimate)
+
+
+def judge_record(record: Record, info: CaseInfo, relays: Sequence[Relay] = DEFAULT_RELAYS,
+                 ) -> tuple[list[ComparisonRow], dict[str, tuple[RelayChannel, ChannelOutput]], dict[str, Decision]]:
+    """Every relay element judged on a record, as the node graph would: the rows (in the relays' order), each
+    relay's channel and output, and each element's first trip ("relay/element")."""
     batch = SampleBatch("sweep", 1, 0, record.sample_rate_hz, 0, 0, record.v, record.i)
-    rows: list[SweepRow] = []
+    rows: list[ComparisonRow] = []
     channels: dict[str, tuple[RelayChannel, ChannelOutput]] = {}
-    first_trip: dict[str, Decision] = {}  # "relay/element": its first trip
+    first_trip: dict[str, Decision] = {}
     for relay in relays:
         channel = RelayChannel(relay.kind, relay.params, fs_hz=record.sample_rate_hz)
         out = channel.feed(batch)
@@ -218,13 +230,9 @@ def run_case(case: SweepCase, traces_dir: Path | None = None, relays: Sequence[R
         first_trips = {(relay.relay_id, e, channel.criterion): first_trip[f"{relay.relay_id}/{e}"].sample
                        for e in channel.elements if f"{relay.relay_id}/{e}" in first_trip}
         zones = dict(zip(elements, channel.zones))  # each element judged against its own reach, as the logger does
-        rows += [SweepRow(**asdict(row), sir=case.sir, gfm_frt=case.gfm_frt)
-                 for row in assemble_case(info, elements, first_trips, zones=zones)]
+        rows += assemble_case(info, elements, first_trips, zones=zones)
         channels[relay.relay_id] = (channel, out)
-    # The report's traces are those of the lab's relay ids (a relays file without them has none).
-    if traces_dir is not None and info.inception_sample is not None and {"td21_time", "quad"} <= channels.keys():
-        _save_traces(traces_dir / f"{case.case_id}.npz", case, info, channels, first_trip, delta_z_s)
-    return CaseResult(case, rows, estimate)
+    return rows, channels, first_trip
 
 
 def _save_traces(path: Path, case: SweepCase, info: CaseInfo, channels: dict[str, tuple[RelayChannel, ChannelOutput]],
@@ -551,6 +559,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--relays", type=Path, default=DEFAULT_RELAYS_FILE, metavar="FILE",
                    help="the relays and their settings (a ROS 2 parameters file, see scripts/settings; default: the "
                         "lab's, config/lab_relays.yaml)")
+    study = p.add_argument_group("studies (iq_lab.design, iq_lab.study)")
+    study.add_argument("--spec", type=Path, metavar="STUDY.yaml",
+                       help="run the grids and sampled designs of a study file over the design space's dimensions "
+                            "instead of the fault matrix; Parquet results in DIR/results/, the sensitivity report")
+    study.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                       help="with --spec: run on the Dask cluster of this scheduler (its workers need the installed lab)")
+    study.add_argument("--cluster", type=int, metavar="N",
+                       help="with --spec: run on a local Dask cluster of N worker processes")
+    study.add_argument("--batch", type=int, default=None, metavar="N",
+                       help="with --spec: cases per task (default 8)")
     return p
 
 
@@ -561,6 +579,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {args.out} exists and is not a directory")
+    if args.spec is not None:
+        return _study_main(parser, args)
+    for flag in ("scheduler", "cluster", "batch"):
+        if getattr(args, flag) is not None:
+            parser.error(f"--{flag} runs a study: it needs --spec STUDY.yaml")
     try:
         spec = SweepSpec(tuple(args.sources), tuple(args.faults), tuple(args.mf), tuple(args.rf),
                          tuple(args.inception), tuple(args.sir), tuple(v == "on" for v in args.gfm_frt))
@@ -589,6 +612,45 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if done.returncode != 0:
                     return done.returncode  # the report said why, in one line
     except (SweepError, ValueError) as exc:  # TableError is a ValueError
+        print(f"sweep: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"sweep: error: cannot write {exc.filename or args.out}: {exc.strerror}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _study_main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from iq_lab.design import DesignError, load_study
+    from iq_lab.study import DEFAULT_BATCH, StudyError, run_study
+
+    if args.scheduler is not None and args.cluster is not None:
+        parser.error("--scheduler and --cluster: one engine at a time")
+    if args.cluster is not None and args.cluster < 1:
+        parser.error(f"--cluster must be >= 1, got {args.cluster}")
+    if args.batch is not None and args.batch < 1:
+        parser.error(f"--batch must be >= 1, got {args.batch}")
+    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+        parser.error(f"--scheduler {args.scheduler!r}: a Dask scheduler address, e.g. tcp://10.0.0.5:8786")
+    try:
+        study = load_study(args.spec)
+    except DesignError as exc:
+        print(f"sweep: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        with lock_out_dir(args.out):
+            run = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler,
+                            cluster_workers=args.cluster, batch=args.batch or DEFAULT_BATCH)
+            print(f"study: {run.cases} cases ({run.ran} run now, {run.resumed} already there), {run.rows} rows in "
+                  f"{args.out / 'results'}, {run.wall_s:.1f} s", file=sys.stderr)
+            print(args.out / "results")
+            if args.report:
+                done = subprocess.run([sys.executable, "-m", "iq_lab.sensitivity", str(args.out), "--out",
+                                       str(args.out)])
+                if done.returncode != 0:
+                    return done.returncode
+    except (SweepError, StudyError) as exc:
         print(f"sweep: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:
