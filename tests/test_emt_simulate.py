@@ -69,3 +69,19 @@ def test_nonsense_is_one_clear_line_and_exit_2(tmp_path: Path, capsys: pytest.Ca
     assert main([*args, "--out", str(tmp_path / "x.npz")]) == 2
     err = capsys.readouterr().err
     assert words in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("rate_hz", [4000.0, 4800.0, 5000.0])
+@pytest.mark.parametrize("steps", [2, 5, 20, 21])
+def test_the_anti_alias_filter_is_scipy_s_kaiser_design(rate_hz: float, steps: int) -> None:
+    # The simulator designs it with numpy alone (scipy.signal costs half a second to import).
+    from scipy import signal
+
+    from grid_sim.emt._decimate import anti_alias_fir
+
+    ours = anti_alias_fir(rate_hz, steps)
+    width = 0.2 * rate_hz / (0.5 * rate_hz * steps)
+    numtaps, beta = signal.kaiserord(60.0, width)
+    theirs = signal.firwin(numtaps | 1, 0.4 * rate_hz, window=("kaiser", beta), fs=rate_hz * steps)
+    assert ours.shape == theirs.shape and np.allclose(ours, theirs / theirs.sum(), rtol=0.0, atol=1e-15)
+    assert ours.sum() == pytest.approx(1.0, abs=1e-15)

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import cmath
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
-from scipy.optimize import brentq
 
 __all__ = [
     "LineData",
@@ -197,6 +197,22 @@ class OperatingPoint:
         return d * self.v_bus1 - b * self.i_bus1
 
 
+def _bisect(f: Callable[[float], float], lo: float, hi: float, xtol: float = 1e-15) -> float:
+    """The root of f in [lo, hi] (f changes sign there) to xtol: bisection, about 50 halvings of a 1.5 rad
+    bracket, cheap beside a simulation and without importing scipy.optimize (a third of a second)."""
+    f_lo = f(lo)
+    while hi - lo > xtol:
+        mid = 0.5 * (lo + hi)
+        f_mid = f(mid)
+        if f_mid == 0.0:
+            return mid
+        if (f_mid < 0.0) == (f_lo < 0.0):
+            lo, f_lo = mid, f_mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 def operating_point(system: TestSystem) -> OperatingPoint:
     """Load flow: |V_bus1| and P into the line fixed, remote EMF 1∠0; solved for the angle of V_bus1.
 
@@ -232,7 +248,7 @@ def operating_point(system: TestSystem) -> OperatingPoint:
         raise ValueError(f"no pre-fault operating point: P = {system.p_prefault_pu:g} pu is beyond what the line "
                          f"and the grid carry at |V_bus1| = {system.v_bus1_pu:g} pu ({most:.2f} pu at a load angle "
                          f"of {math.degrees(edge):.0f}°; SIR_g {system.sir_grid:g}, {system.line.length_km:g} km)")
-    delta = brentq(p_mismatch, lo, hi, xtol=1e-14, rtol=1e-14)
+    delta = _bisect(p_mismatch, lo, hi)
     v1, i1, v2 = state(delta)
     s1 = 3.0 * v1 * i1.conjugate()
     e_source = v1 + (system.z_source_ohm + system.z_transformer_ohm) * i1

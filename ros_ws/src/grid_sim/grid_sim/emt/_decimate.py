@@ -13,9 +13,8 @@ import functools
 import math
 
 import numpy as np
-from scipy import signal
 
-__all__ = ["steps_per_sample", "anti_alias_fir"]
+__all__ = ["steps_per_sample", "anti_alias_fir", "kaiser_lowpass"]
 
 # Flat to 0.3 fs (1.5 kHz at 5 kHz: everything the relays' 450 Hz filters pass is untouched)
 # and ≥ 60 dB down from the output Nyquist frequency on (aliases below the 12-bit level).
@@ -34,15 +33,25 @@ def anti_alias_fir(sample_rate_hz: float, steps: int) -> np.ndarray:
     return _anti_alias_fir(float(sample_rate_hz), int(steps)).copy()
 
 
-# Designed once per rate: the design (kaiserord, firwin) costs more than a simulation's set-up.
+def kaiser_lowpass(stopband_db: float, width: float, cutoff: float) -> np.ndarray:
+    """Kaiser's window design of a low-pass FIR (Kaiser 1974; Oppenheim & Schafer, Discrete-Time Signal
+    Processing, §7.6): `width` the transition band and `cutoff` the −6 dB edge, both as fractions of the
+    Nyquist frequency; odd length, unit DC gain. The same filter as scipy.signal's kaiserord and firwin
+    (tests/test_emt_simulate.py), without importing scipy.signal (half a second at every start)."""
+    a = stopband_db
+    beta = 0.1102 * (a - 8.7) if a > 50.0 else (0.5842 * (a - 21.0) ** 0.4 + 0.07886 * (a - 21.0) if a > 21.0 else 0.0)
+    numtaps = int(math.ceil((a - 7.95) / (2.285 * math.pi * width) + 1.0)) | 1
+    m = np.arange(numtaps) - 0.5 * (numtaps - 1)
+    taps = cutoff * np.sinc(cutoff * m) * np.kaiser(numtaps, beta)
+    return taps / taps.sum()
+
+
+# Designed once per rate.
 @functools.lru_cache(maxsize=16)
 def _anti_alias_fir(sample_rate_hz: float, steps: int) -> np.ndarray:
     f_internal = sample_rate_hz * steps
     if steps == 1:
         return np.ones(1)
     width = (_STOP_FRACTION - _PASS_FRACTION) * sample_rate_hz / (0.5 * f_internal)
-    numtaps, beta = signal.kaiserord(_STOPBAND_DB, width)
-    numtaps |= 1
-    cutoff = 0.5 * (_PASS_FRACTION + _STOP_FRACTION) * sample_rate_hz
-    taps = signal.firwin(numtaps, cutoff, window=("kaiser", beta), fs=f_internal)
-    return taps / taps.sum()
+    cutoff = 0.5 * (_PASS_FRACTION + _STOP_FRACTION) * sample_rate_hz / (0.5 * f_internal)
+    return kaiser_lowpass(_STOPBAND_DB, width, cutoff)
