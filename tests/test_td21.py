@@ -161,3 +161,16 @@ def test_bad_input_raises():
         element.process(v, np.zeros((5, 3)))
     with pytest.raises(InputError, match="shape"):
         element.process(np.zeros((5, 2)), np.zeros((5, 2)))
+
+
+def test_the_anti_aliasing_low_pass_is_scipy_s_butterworth_design() -> None:
+    # Designed with numpy alone (core/_settings.py); scipy's own design is the reference.
+    from scipy.signal import butter
+
+    from iq_relay.core._settings import _lowpass_sos
+
+    assert np.array_equal(_lowpass_sos(5000.0, 450.0), butter(3, 450.0, btype="low", fs=5000.0, output="sos"))
+    for fs in (1000.0, 4000.0, 4800.0, 5000.0, 20000.0):
+        for fc in np.linspace(1.0, 0.499 * fs, 200):
+            ours, theirs = _lowpass_sos(fs, fc), butter(3, fc, btype="low", fs=fs, output="sos")
+            assert ours.shape == theirs.shape and np.allclose(ours, theirs, rtol=0.0, atol=1e-15), (fs, fc)

@@ -1,6 +1,7 @@
-"""Fault sweep wall time and offline replay speed, one JSON object a line.
+"""Fault sweep and study wall times, command start-up and offline replay speed, one JSON object a line.
 
-    scripts/bench sweep [--workers N] [--out DIR] [--bag BAG] [--skip-replay]
+    scripts/bench sweep [--part all|full|command|design|scaling|startup|replay] [--workers N] [--out DIR]
+                        [--bag BAG] [--cases N] [--scaling-cases N]
 
 sweep.full: the full SPEC §1 matrix (162 cases, both relays) on the offline
 path from an empty directory, no report (goal, issue 6: ≤ 30 s on the lab's
@@ -14,6 +15,20 @@ RelayChannel in this process in REBATCH_SAMPLES-sample batches (what
 simulated seconds per wall second (goal ≥ 50×); also as recorded, one feed per 1 ms batch.
 It is the relays' and the reader's share only: the live replay figure, through
 DDS, comes from the replay node (scripts/replay) and its benchmark.
+
+sweep.command: `scripts/sweep --no-report` on the default matrix, end to end
+as a user runs it (start-up, worker start, 162 cases; goal, issue 16: ≤ 6 s).
+
+study.design: a --cases (10 000) case Latin-hypercube design over the GFM,
+network, fault and relay dimensions (DESIGN below) on a local Dask cluster of
+2 single-threaded workers: cases/s, wall time (goal ≤ 10 min) and each
+worker's peak resident memory.
+
+study.scaling: the first --scaling-cases cases of the same design on a
+cluster of 1 worker, then of 2: the ratio of their rates.
+
+startup: `scripts/simulate` of one 0.5 s case end to end, and where its time
+goes (goal ≤ 1.5 s): the environment scripts, the imports, the simulation.
 """
 
 from __future__ import annotations
@@ -35,7 +50,21 @@ for _pkg in ("iq_common", "grid_sim", "iq_relay", "iq_lab"):
 from iq_lab.sweep import SweepSpec, cases, run_sweep  # noqa: E402
 
 GOAL_SWEEP_S = 30.0
+GOAL_COMMAND_S = 6.0
+GOAL_DESIGN_S = 600.0
+GOAL_STARTUP_S = 1.5
 GOAL_REPLAY_X = 50.0
+# The design of study.design: the dimensions the issue names, each over its whole valid range but the
+# pre-fault flow and the line length, kept where a load flow exists for every other value drawn (1 pu over
+# 300 km behind SIR_g 10 has none; such points are rows that say so, and would only time the refusal).
+DESIGN = {"method": "lhs", "seed": 16, "dimensions": {
+    "source": ["GFM1", "GFM2"], "i_limit_pu": [1.05, 2.0], "vi_x_over_r": [0.5, 20.0], "vi_gain_scale": [0.25, 4.0],
+    "vi_time_constant_ms": [0.1, 5.0], "current_bw_rad_s": [1500.0, 8000.0], "voltage_bw_rad_s": [300.0, 3000.0],
+    "droop_mp": [0.005, 0.1], "gfm_frt": [True, False], "sir_s": [0.05, 3.0], "sir_g": [0.05, 3.0],
+    "p_prefault_pu": [-0.8, 1.0], "line_length_km": [50.0, 200.0], "fault_type": ["ABCG", "ABC", "AG", "BC", "BCG"],
+    "m_f": [0.05, 0.99], "r_f_ohm": [0.0, 20.0], "inception_deg": [0.0, 360.0], "td21_k": [1.0, 2.0],
+    "td21_t_trip_ms": [5.0, 15.0], "td21_e_th_vs": [90.0, 360.0], "quad_r_lg_ohm": [15.0, 45.0],
+    "quad_r_ll_ohm": [25.0, 65.0]}}
 REBATCH_SAMPLES = 500  # 100 ms: what an offline replay may feed at once
 # 5 s recorded (fault in the last 0.3 s): long enough that the bag's fixed reading cost is not the figure.
 REPLAY_CASE = ("--source", "GFM2", "--fault", "ABCG", "--mf", "0.7", "--rf", "5", "--prefault", "4.7",
@@ -62,6 +91,101 @@ def bench_sweep(workers: int, out: Path) -> None:
     write_report(results, out)
     print(json.dumps({"bench": "sweep.report", "wall_s": round(time.perf_counter() - start, 2),
                       "load_avg_1min": _load()}), flush=True)
+
+
+def bench_command(out: Path) -> None:
+    """The default sweep as a user types it (no report): start-up, workers and all."""
+    load = _load()
+    start = time.perf_counter()
+    done = subprocess.run([str(_ROOT / "scripts" / "sweep"), "--out", str(out), "--no-report"],
+                          capture_output=True, text=True, timeout=900)
+    wall = time.perf_counter() - start
+    if done.returncode != 0:
+        raise SystemExit(f"scripts/sweep failed: {done.stderr[-2000:]}")
+    print(json.dumps({"bench": "sweep.command", "cases": 162, "wall_s": round(wall, 2), "goal_s": GOAL_COMMAND_S,
+                      "met": wall <= GOAL_COMMAND_S, "load_avg_1min_before": load}), flush=True)
+
+
+def _cluster_run(study, out: Path, workers: int) -> dict:
+    """The study on a fresh LocalCluster of `workers` single-threaded processes: rate, wall, peak RSS."""
+    import resource
+
+    from distributed import Client, LocalCluster
+
+    from iq_lab.study import run_study
+
+    start = time.perf_counter()
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=40) as cluster, Client(cluster) as client:
+        run = run_study(study, out, scheduler=cluster.scheduler_address, progress=sys.stderr.isatty())
+        # ru_maxrss: the worker process's peak resident set, in KiB on Linux.
+        peaks = client.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    wall = time.perf_counter() - start
+    return {"cases": run.cases, "rows": run.rows, "workers": workers, "wall_s": round(wall, 1),
+            "cases_per_s": round(run.cases / wall, 1), "peak_rss_mib_per_worker":
+                sorted(round(kib / 1024.0, 1) for kib in peaks.values())}
+
+
+def _design(n: int):
+    from iq_lab.design import study_from_mapping
+
+    return study_from_mapping({"design": {**DESIGN, "n": n}})
+
+
+def bench_design(n: int, out: Path) -> None:
+    from collections import Counter
+
+    from iq_lab.study import read_study_rows
+
+    load = _load()
+    figures = _cluster_run(_design(n), out, 2)
+    refused = Counter(r["status"] != "ok" for r in read_study_rows(out) if r["element"] == "td21.zone1"
+                      and r["relay"] == "td21_time")
+    print(json.dumps({"bench": "study.design", **figures, "goal_s": GOAL_DESIGN_S,
+                      "met": figures["wall_s"] <= GOAL_DESIGN_S, "not_simulated_cases": refused[True],
+                      "load_avg_1min_before": load}), flush=True)
+
+
+def bench_scaling(n: int, out: Path) -> None:
+    from iq_lab.design import Study
+
+    design = _design(max(n, 1))
+    study = Study(design.points[:n], design.duration_s)
+    one = _cluster_run(study, out / "one", 1)
+    two = _cluster_run(study, out / "two", 2)
+    print(json.dumps({"bench": "study.scaling", "cases": n, "one_worker": one, "two_workers": two,
+                      "ratio_2_over_1": round(two["cases_per_s"] / one["cases_per_s"], 2),
+                      "load_avg_1min": _load()}), flush=True)
+
+
+def bench_startup(out: Path, runs: int = 3) -> None:
+    """scripts/simulate of one 0.5 s case, end to end, and its parts (the best of `runs`)."""
+    env_only = [str(_ROOT / "scripts" / "lib" / "python"), "-c", "pass"]
+    imports = [str(_ROOT / "scripts" / "lib" / "python"), "-X", "importtime", "-c", "import grid_sim.simulate"]
+    whole = [str(_ROOT / "scripts" / "simulate"), "--source", "GFM2", "--duration", "0.5", "--out",
+             str(out / "run.npz")]
+    out.mkdir(parents=True, exist_ok=True)
+
+    def best(cmd: list[str]) -> float:
+        times = []
+        for _ in range(runs):
+            start = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+            times.append(time.perf_counter() - start)
+        return min(times)
+
+    total, env = best(whole), best(env_only)
+    done = subprocess.run(imports, check=True, capture_output=True, text=True, timeout=300)
+    cumulative = {}
+    for line in done.stderr.splitlines():  # "import time: self [us] | cumulative | imported package"
+        parts = [p.strip() for p in line.split("|")]
+        if len(parts) == 3 and parts[1].isdigit() and not parts[2].startswith(" "):
+            cumulative[parts[2]] = int(parts[1]) / 1e6
+    top = {name: round(cumulative[name], 3) for name in ("numba", "scipy", "numpy", "grid_sim.emt", "grid_sim.simulate")
+           if name in cumulative}
+    print(json.dumps({"bench": "startup.simulate", "wall_s": round(total, 2), "goal_s": GOAL_STARTUP_S,
+                      "met": total <= GOAL_STARTUP_S, "environment_and_interpreter_s": round(env, 2),
+                      "imports_s": top, "load_avg_1min": _load()}), flush=True)
 
 
 def record_bag(out: Path) -> Path:
@@ -135,7 +259,12 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="sweep workers (default: cores)")
     parser.add_argument("--out", type=Path, default=None, help="keep the sweep and its report here (must be empty)")
     parser.add_argument("--bag", type=Path, default=None, help="bag to replay (default: record one case now)")
-    parser.add_argument("--skip-replay", action="store_true", help="only the sweep")
+    parser.add_argument("--skip-replay", action="store_true", help="only the sweep (with --part all)")
+    parser.add_argument("--part", choices=("all", "full", "command", "design", "scaling", "startup", "replay"),
+                        default="all", help="which figures (default: all)")
+    parser.add_argument("--cases", type=int, default=10_000, help="cases of the study.design run (default 10 000)")
+    parser.add_argument("--scaling-cases", type=int, default=400,
+                        help="cases of each study.scaling run (default 400)")
     args = parser.parse_args()
     if args.workers < 1:
         parser.error("--workers must be >= 1")
@@ -143,9 +272,22 @@ def main() -> int:
         parser.error(f"--out {args.out} is not empty (the benchmark times a sweep from scratch)")
     if args.bag is not None and not args.bag.exists():
         parser.error(f"--bag {args.bag} does not exist")
+    parts = {args.part} if args.part != "all" else {"full", "command", "design", "scaling", "startup", "replay"}
+    if args.skip_replay:
+        parts.discard("replay")
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
-        bench_sweep(args.workers, args.out or Path(tmp) / "sweep")
-        if not args.skip_replay:
+        root = args.out or Path(tmp)
+        if "full" in parts:
+            bench_sweep(args.workers, root / "sweep")
+        if "command" in parts:
+            bench_command(root / "command")
+        if "startup" in parts:
+            bench_startup(root / "startup")
+        if "scaling" in parts:
+            bench_scaling(args.scaling_cases, root / "scaling")
+        if "design" in parts:
+            bench_design(args.cases, root / "design")
+        if "replay" in parts:
             bench_replay(args.bag or record_bag(Path(tmp) / "replay"))
     return 0
 

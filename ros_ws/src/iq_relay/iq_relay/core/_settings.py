@@ -15,7 +15,6 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
-from scipy.signal import butter
 
 from ._errors import SettingError
 
@@ -41,8 +40,27 @@ def _settle_samples(fs_hz: float) -> int:
 
 
 def _lowpass_sos(fs_hz: float, cutoff_hz: float) -> np.ndarray:
-    # SPEC §2: 3rd-order Butterworth low-pass (the same anti-aliasing filter for both elements).
-    return butter(3, cutoff_hz, btype="low", fs=fs_hz, output="sos")
+    """SPEC §2: 3rd-order Butterworth low-pass (the same anti-aliasing filter for both elements), as
+    second-order sections: scipy.signal.butter(3, cutoff_hz, fs=fs_hz, output="sos") computed the same way
+    (prototype poles, pre-warped bilinear transform, scipy's zpk2sos pairing and order) with numpy alone:
+    scipy.signal costs half a second to import in every relay process. tests/test_td21.py holds the two
+    equal within an ulp."""
+    fs = 2.0  # the normalised rate scipy designs at
+    warped = 2.0 * fs * math.tan(math.pi * (2.0 * cutoff_hz / fs_hz) / fs)
+    poles = -np.exp(1j * math.pi * np.arange(-2, 3, 2) / 6.0) * warped
+    p_z = (2.0 * fs + poles) / (2.0 * fs - poles)
+    k = warped**3 * np.real(1.0 / np.prod(2.0 * fs - poles))
+    pair, real = p_z[0], p_z[1].real
+    if not abs(1.0 - abs(pair)) < abs(1.0 - abs(real)):  # zpk2sos would order the sections otherwise
+        from scipy.signal import butter
+
+        return np.asarray(butter(3, cutoff_hz, btype="low", fs=fs_hz, output="sos"))
+    a_pair = np.poly([pair, np.conj(pair)]).real
+    # The pair, nearest the unit circle, takes the two zeros nearest it among the three at -1 and the one
+    # zpk2sos pads at the origin; the real pole's section (first, with the gain) the other two.
+    if abs(pair + 1.0) < abs(pair):
+        return np.array([[k, k, 0.0, 1.0, -real, 0.0], [1.0, 2.0, 1.0, *a_pair]])
+    return np.array([[k, 2.0 * k, k, 1.0, -real, 0.0], [1.0, 1.0, 0.0, *a_pair]])
 
 
 def _require(ok: bool, owner: str, name: str, value: Any, allowed: str) -> None:
