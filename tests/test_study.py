@@ -199,6 +199,19 @@ def test_a_point_the_simulator_refuses_is_a_row_that_says_why() -> None:
     assert all(r["status"].startswith("not simulated: no pre-fault operating point") for r in rows)
 
 
+def test_a_scheduler_that_does_not_answer_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import socket
+
+    from iq_lab import study as study_module
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(study_module, "CONNECT_TIMEOUT_S", 2.0)
+    with pytest.raises(StudyError, match=f"cannot reach the Dask scheduler at tcp://127.0.0.1:{port}"):
+        run_study(study_from_mapping(SMALL), tmp_path, scheduler=f"tcp://127.0.0.1:{port}", progress=False)
+
+
 def test_the_scheduler_address_and_the_engines_are_checked_before_anything_runs(tmp_path: Path) -> None:
     from iq_lab.sweep import main
 
@@ -297,3 +310,28 @@ def test_a_study_on_a_real_cluster_survives_a_killed_worker_with_the_local_run_s
     local = run_study(study, tmp_path / "local", workers=2, batch=4, progress=False)
     assert local.ran == 200
     assert _sorted(rows) == _sorted(read_study_rows(tmp_path / "local"))
+
+
+def test_the_docs_list_every_dimension_as_the_code_has_it_and_the_example_study_loads() -> None:
+    from iq_lab.design import dimensions_table
+
+    root = Path(__file__).resolve().parents[1]
+    assert dimensions_table() in (root / "docs" / "studies.md").read_text()
+    example = load_study(root / "docs" / "studies" / "gfm_design.yaml")
+    assert len(example.points) == 256 * 6 and {p["source"] for p in example.points} == {"GFM2"}
+
+
+def test_a_source_weak_enough_to_hold_the_limit_alone_gets_no_virtual_impedance() -> None:
+    # Found by the 10 000-case design: sizing K_vi at SIR_s 2 on a 177 km line and a 1.8 pu limit took the
+    # square root of a negative number. There Zs + Zt keep a bolted close-in fault under the limit: K_vi = 0.
+    from grid_sim.emt import simulate
+    from grid_sim.emt._sources import GFM2_PARAMETERS
+
+    point = check_point({"source": "GFM2", "sir_s": 2.0, "i_limit_pu": 1.8, "line_length_km": 180.0})
+    system = point_scenario(point).system
+    z_out = abs(system.z_source_ohm + system.z_transformer_ohm) / system.z_base_ohm
+    assert z_out * 1.8 > 1.0  # the source impedance alone holds |i| = 1/|Zs + Zt| below 1.8 pu
+    assert GFM2_PARAMETERS.k_vi(system, 1.0) == 0.0
+    assert GFM2_PARAMETERS.k_vi(point_scenario(check_point({"source": "GFM2"})).system, 1.0) > 0.0
+    record = simulate(point_scenario(point, 0.3))
+    assert np.isfinite(record.i).all()

@@ -194,6 +194,10 @@ class GfmParameters:
         a = abs(unit) ** 2
         b = 2.0 * (unit.conjugate() * z_out).real
         c = abs(z_out) ** 2 - target**2
+        if c >= 0.0:
+            # A weak source (SIR_s of 2 or more with a high limit): Zs + Zt alone hold a bolted close-in
+            # fault at or below the limit, and the sizing asks for no virtual impedance at all.
+            return 0.0
         r_v = (-b + math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
         return self.k_vi_scale * r_v / (system.i_limit_pu**2 - self.i_threshold_pu**2)
 
