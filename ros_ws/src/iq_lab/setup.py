@@ -20,6 +20,7 @@ setup(
             "sweep = iq_lab.sweep:main",
             "report = iq_lab.report:main",
             "maps = iq_lab.maps:main",
+            "sensitivity = iq_lab.sensitivity:main",
         ],
     },
 )

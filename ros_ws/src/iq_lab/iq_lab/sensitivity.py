@@ -102,8 +102,10 @@ def _pd_figure(element: str, rows: Sequence[Mapping[str, Any]], dims: Sequence[s
     n = len(dims)
     cols = min(4, n)
     rows_n = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows_n, cols, figsize=(3.2 * cols, 2.6 * rows_n), squeeze=False, sharey=True)
-    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.1, top=0.9, hspace=0.75, wspace=0.12)
+    height = 2.4 * rows_n + 0.7  # inches: a row of panels, and the title's and the last ticks' room
+    fig, axes = plt.subplots(rows_n, cols, figsize=(3.2 * cols, height), squeeze=False, sharey=True)
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.45 / height, top=1.0 - 0.65 / height, hspace=0.6,
+                        wspace=0.12)
     for ax, name in zip(axes.ravel(), dims):
         # One set of bins for both curves (from all the element's cases), each curve over its own cases.
         values = [r[name] for r in rows]
@@ -141,26 +143,31 @@ def _pd_figure(element: str, rows: Sequence[Mapping[str, Any]], dims: Sequence[s
 
 
 def _boundary_figure(element: str, rows: Sequence[Mapping[str, Any]], a: str, b: str, path: Path) -> None:
+    """Two maps over the bins of a and b: missed trips among the internal faults (dependability lost) and
+    wrong trips among the external ones (security lost)."""
     import matplotlib.pyplot as plt
 
     ka, la = bins_of([r[a] for r in rows])
     kb, lb = bins_of([r[b] for r in rows])
-    wrong = np.array([r["verdict"] in WRONG for r in rows], dtype=float)
-    grid = np.full((len(lb), len(la)), np.nan)
-    for i in range(len(lb)):
-        for j in range(len(la)):
-            cell = wrong[(ka == j) & (kb == i)]
-            if cell.size:
-                grid[i, j] = cell.mean()
-    fig, ax = plt.subplots(figsize=(6.4, 5.0))
-    fig.subplots_adjust(left=0.2, right=0.95, bottom=0.22, top=0.9)
-    im = ax.imshow(grid, origin="lower", cmap="RdYlGn_r", vmin=0.0, vmax=1.0, aspect="auto")
-    ax.set_xticks(range(len(la)), la, rotation=35, ha="right", fontsize=7)
-    ax.set_yticks(range(len(lb)), lb, fontsize=7)
-    ax.set_xlabel(f"{a} ({_DIM[a].unit})" if _DIM[a].unit else a)
-    ax.set_ylabel(f"{b} ({_DIM[b].unit})" if _DIM[b].unit else b)
-    fig.colorbar(im, ax=ax, label="misoperation rate")
-    ax.set_title(f"{element}: where it misoperates", fontsize=10)
+    fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.8), sharey=True)
+    fig.subplots_adjust(left=0.12, right=0.9, bottom=0.24, top=0.88, wspace=0.08)
+    for ax, wanted, title in ((axes[0], lambda e: e == DEPENDABILITY, "missed trips, internal faults"),
+                              (axes[1], lambda e: e in SECURITY, "wrong trips, external faults")):
+        grid = np.full((len(lb), len(la)), np.nan)
+        for i in range(len(lb)):
+            for j in range(len(la)):
+                cell = [r["verdict"] in WRONG for r, x, y in zip(rows, ka, kb)
+                        if x == j and y == i and wanted(r["expected"])]
+                if cell:
+                    grid[i, j] = float(np.mean(cell))
+        im = ax.imshow(grid, origin="lower", cmap="RdYlGn_r", vmin=0.0, vmax=1.0, aspect="auto")
+        ax.set_xticks(range(len(la)), la, rotation=35, ha="right", fontsize=7)
+        ax.set_xlabel(f"{a} ({_DIM[a].unit})" if _DIM[a].unit else a)
+        ax.set_title(title, fontsize=10)
+    axes[0].set_yticks(range(len(lb)), lb, fontsize=7)
+    axes[0].set_ylabel(f"{b} ({_DIM[b].unit})" if _DIM[b].unit else b)
+    fig.colorbar(im, ax=axes, label="misoperation rate", fraction=0.03)
+    fig.suptitle(f"{element}: where it misoperates (empty: no case in the bin)", fontsize=11)
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
 
@@ -175,15 +182,25 @@ def _designs_section(rows: Sequence[Mapping[str, Any]], varied: Sequence[str]) -
     if not design_dims:
         return out + ["The study varies no design dimension (only the fault): one design, judged in the table "
                       "above.", ""]
-    good = []
+    def covered(judged: Sequence[Mapping[str, Any]]) -> bool:
+        """Each IQ element judged on an internal and on an external fault at least: a design run against
+        one fault only (a design that samples the fault too) says nothing of both properties."""
+        return all(any(_element(r) == e and r["expected"] == DEPENDABILITY for r in judged) and
+                   any(_element(r) == e and r["expected"] in SECURITY for r in judged) for e in IQ_ELEMENTS)
+
+    good, judged_designs = [], 0
     for design, rs in by_design.items():
         judged = _judged(rs)
-        if {_element(r) for r in judged} == set(IQ_ELEMENTS) and all(r["verdict"] not in WRONG for r in judged) \
-                and not any(r["status"] != "ok" for r in rs):
-            faults = len({r["case_id"] for r in rs})
-            good.append((design, faults))
-    out += [f"{len(good)} of {len(by_design)} designs (values of {', '.join(design_dims)}) have every fault case "
-            "right for both TD21 criteria" + (":" if good else "."), ""]
+        if not covered(judged) or any(r["status"] != "ok" for r in rs):
+            continue
+        judged_designs += 1
+        if all(r["verdict"] not in WRONG for r in judged):
+            good.append((design, len({r["case_id"] for r in rs})))
+    if not judged_designs:
+        return out + [f"None of the {len(by_design)} designs was run against both an internal and an external "
+                      "fault: a study that asks this crosses its design with a grid of faults (docs/studies.md).", ""]
+    out += [f"{len(good)} of the {judged_designs} designs (values of {', '.join(design_dims)}) judged on internal and "
+            "external faults have every fault case right for both TD21 criteria" + (":" if good else "."), ""]
     if good:
         out += ["| " + " | ".join(design_dims) + " | fault cases |", "|" + "---|" * (len(design_dims) + 1)]
         for design, faults in sorted(good)[:40]:

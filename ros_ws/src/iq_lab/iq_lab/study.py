@@ -51,7 +51,8 @@ CSV_NAME = "results.csv"
 CSV_MAX_ROWS = 10_000
 PART_MIN_ROWS = 4_000  # rows gathered before a part is written (and at most every PART_EVERY_S)
 PART_EVERY_S = 30.0
-DEFAULT_BATCH = 8  # cases per task: a case takes ~0.1 s; Dask's overhead is ~1 ms a task
+DEFAULT_BATCH = 8  # cases per task: a case takes ~40 ms; Dask's overhead is ~1 ms a task
+CONNECT_TIMEOUT_S = 30.0  # to reach a scheduler (a cluster starting up takes a few seconds)
 
 
 class StudyError(LabError, RuntimeError):
@@ -252,13 +253,22 @@ def _dask(batches: Batches, duration_s: float | None, scheduler: str | None,
         cluster = LocalCluster(n_workers=cluster_workers or 1, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=40)
     try:
-        with Client(scheduler if scheduler is not None else cluster, timeout="30s") as client:
+        try:
+            client = Client(scheduler if scheduler is not None else cluster, timeout=f"{CONNECT_TIMEOUT_S}s")
+        except (OSError, TimeoutError) as exc:
+            raise StudyError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        with client:
             # One task a batch, named by its first case: a retried task (its worker died) is the same task,
             # and what it returns arrives once.
             futures = [client.submit(run_batch, batch, duration_s, key=f"study-{case_id(batch[0])}-{len(batch)}",
                                      retries=1, pure=False) for batch in batches]
             for future in dask_completed(futures):
-                yield future.result()
+                try:
+                    rows = future.result()
+                except Exception as exc:  # the task's own error, or KilledWorker: it took down workers
+                    raise StudyError(f"a task failed on the cluster ({type(exc).__name__}: {exc}); the cases "
+                                     "written so far are kept, run the study again to go on") from None
+                yield rows
                 future.release()
     finally:
         if cluster is not None:
