@@ -174,3 +174,22 @@ def test_the_anti_aliasing_low_pass_is_scipy_s_butterworth_design() -> None:
         for fc in np.linspace(1.0, 0.499 * fs, 200):
             ours, theirs = _lowpass_sos(fs, fc), butter(3, fc, btype="low", fs=fs, output="sos")
             assert ours.shape == theirs.shape and np.allclose(ours, theirs, rtol=0.0, atol=1e-15), (fs, fc)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 300), st.floats(0.0, 0.2))
+def test_edge_events_of_a_long_batch_are_those_of_its_samples_one_by_one(seed: int, n: int, p_change: float) -> None:
+    # A long batch takes a numpy path (the rows that change first); one sample at a time, the list path.
+    from iq_relay.core._events import edge_events
+
+    rng = np.random.default_rng(seed)
+    flips = rng.random((n, 6)) < p_change
+    previous = rng.random(6) < 0.5
+    operated = np.logical_xor(previous, np.logical_xor.accumulate(flips, axis=0))
+    whole = edge_events("td21.zone1", operated, previous, 1000, 5000.0, "time", 990)
+    one_by_one = []
+    last = previous
+    for k in range(n):
+        one_by_one += edge_events("td21.zone1", operated[k:k + 1], last, 1000 + k, 5000.0, "time", 990)
+        last = operated[k]
+    assert whole == one_by_one

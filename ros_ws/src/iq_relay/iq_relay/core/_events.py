@@ -11,6 +11,8 @@ from ._frontend import LOOPS
 
 __all__ = ["TripEvent", "edge_events", "has_edges"]
 
+_LONG_BATCH = 64  # samples: beyond, the rows that change are found with numpy first
+
 
 @dataclass(frozen=True)
 class TripEvent:
@@ -28,10 +30,16 @@ def edge_events(element: str, operated: np.ndarray, previous: np.ndarray, sample
                 disturbance_sample: int = -1) -> list[TripEvent]:
     """Events at the rising (operate) and falling (reset) edges of `operated` (n, 6)."""
     # Plain lists: a batch holds a few samples, for which numpy's per-call cost dominates (this runs
-    # on the batch that decides a trip, in front of its publication).
+    # on the batch that decides a trip, in front of its publication). A long batch (an offline run feeds
+    # a whole record at once) visits only the rows that differ from the one before.
     last = previous.tolist()
     events: list[TripEvent] = []
-    for k, row in enumerate(operated.tolist()):
+    if operated.shape[0] > _LONG_BATCH:
+        before = np.concatenate([np.asarray(previous, dtype=operated.dtype)[None, :], operated[:-1]])
+        rows = [(int(k), operated[k].tolist()) for k in np.flatnonzero((operated != before).any(axis=1))]
+    else:
+        rows = list(enumerate(operated.tolist()))
+    for k, row in rows:
         if row != last:
             sample = sample_start + k
             since = (sample - disturbance_sample) / fs_hz if disturbance_sample >= 0 else None
