@@ -232,12 +232,17 @@ Batches = Sequence[list[dict[str, Any]]]
 
 
 def _local(batches: Batches, duration_s: float | None, workers: int) -> Iterator[list[dict[str, Any]]]:
+    from iq_lab.sweep import can_fork_workers
+
     if workers == 1:
         for batch in batches:
             yield run_batch(batch, duration_s)
         return
-    # Spawned workers (never fork a caller's threads), each loading the compiled kernels once.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    forking = can_fork_workers()  # its docstring: the first batch here, then workers forked ready to go
+    if forking:
+        yield run_batch(batches[0], duration_s)
+        batches = batches[1:]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("fork" if forking else "spawn")) as pool:
         futures = [pool.submit(run_batch, batch, duration_s) for batch in batches]
         for future in as_completed(futures):
             yield future.result()

@@ -36,12 +36,13 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields, replace
-from multiprocessing import get_context
+from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
 from typing import NamedTuple
 
@@ -65,7 +66,8 @@ from iq_lab.trajectory import BALANCED_FAULTS, CaseEstimate, estimate_case, reco
 
 __all__ = ["SweepSpec", "SweepCase", "SweepRow", "SweepError", "CaseResult", "cases", "run_case", "run_graph_case",
            "selected_cases", "result_columns", "case_columns", "read_results", "read_estimates", "run_sweep",
-           "lock_out_dir", "system_for_sir", "frt_label", "TableError", "RESULT_COLUMNS", "ESTIMATE_COLUMNS", "main"]
+           "lock_out_dir", "judge_record", "can_fork_workers", "system_for_sir", "frt_label", "TableError",
+           "RESULT_COLUMNS", "ESTIMATE_COLUMNS", "main"]
 
 # SPEC §1 fault matrix.
 SPEC_SOURCES = ("SG", "GFM1", "GFM2")
@@ -416,15 +418,28 @@ class _Progress:
         print(file=sys.stderr, flush=True)
 
 
+def can_fork_workers() -> bool:
+    """Whether this process may fork its workers. A process of one thread (the command) runs its first
+    case itself, which loads the compiled kernels, and forks workers ready to go: each spawned worker would
+    import the lab and load the kernels again, about a second before its first case. A caller with threads
+    of its own spawns them (forking a process while another of its threads holds a lock leaves the lock
+    held in the child), and so does one that loaded rclpy (the middleware's threads are native ones Python
+    does not count)."""
+    return threading.active_count() == 1 and "rclpy" not in sys.modules and "fork" in get_all_start_methods()
+
+
 def _run_offline(todo: Sequence[tuple[SweepCase, Path | None, Sequence[Relay]]], workers: int) -> Iterator[CaseResult]:
     if workers == 1 or len(todo) <= 1:
         for case, traces, relays in todo:
             yield run_case(case, traces, relays)
         return
-    # Spawned workers (never fork a caller's threads); each imports and loads the compiled
-    # kernels once, and takes a few cases per message to keep the per-case overhead low.
+    # Each worker takes a few cases per message to keep the per-case overhead low.
+    forking = can_fork_workers()
+    if forking:
+        yield _run_item(todo[0])
+        todo = todo[1:]
     chunksize = max(1, min(8, len(todo) // (4 * workers)))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("fork" if forking else "spawn")) as pool:
         yield from pool.map(_run_item, todo, chunksize=chunksize)
 
 
