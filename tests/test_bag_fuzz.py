@@ -159,31 +159,26 @@ def _misleading_header(good: bytes, put: Callable[[bytearray, int], None]) -> by
     return bytes(data)
 
 
-def test_a_header_whose_fields_point_at_a_lone_record_is_skipped_by_its_length(small_bag: SmallBag) -> None:
-    # The CI failure behind this: the flipped profile length pointed at message padding that read as one
-    # record; the reader read on from there and lost 25 of 402 messages. Here the fields end at a private
-    # record of 1 byte, followed by no record; the length field points at the schema that truly follows.
-    def lone_record(data: bytearray, x: int) -> None:
-        struct.pack_into("<IBQB", data, x, 0, 0x80, 1, 0xFF)  # library length 0, then opcode 0x80, 1 byte
-    path = small_bag.root / "misleading.mcap"
-    path.write_bytes(_misleading_header(small_bag.data, lone_record))
-    report = load_bag(path)
-    assert report.records == sorted(small_bag.written, key=lambda r: r.log_time_ns)
-    (problem,) = report.problems
-    assert "Header record at byte 8" in problem.detail and "skipped it" in problem.detail
+def _lone_record(data: bytearray, x: int, chunks: list[int]) -> None:
+    # The fields end at a private record of 1 byte, followed by no record (the CI failure behind this: a
+    # flipped profile length pointed at message padding that read as one record, and the reader read on
+    # from there, losing 25 of 402 messages).
+    struct.pack_into("<IBQB", data, x, 0, 0x80, 1, 0xFF)  # library length 0, then opcode 0x80, 1 byte
 
 
-def test_a_header_whose_fields_point_at_a_later_true_record_reads_on_from_the_nearer_one(
-        small_bag: SmallBag) -> None:
-    # Both the fields and the length field end where a run of whole records starts: the nearer start (the
-    # schema after the Header) loses nothing, the other (a chunk further on) would lose what lies between.
+def _a_later_chunk(data: bytearray, x: int, chunks: list[int]) -> None:
+    # The fields end where a chunk starts, a run of whole records as long as the true one after the
+    # Header: the nearer start loses nothing, the other would lose what lies between.
+    target = next(c for c in chunks if c > x + 4)
+    struct.pack_into("<I", data, x, target - (x + 4))
+
+
+@pytest.mark.parametrize("put", [_lone_record, _a_later_chunk])
+def test_a_header_whose_fields_point_elsewhere_is_read_on_from_its_length_with_no_message_lost(
+        small_bag: SmallBag, put: Callable[[bytearray, int, list[int]], None]) -> None:
     chunks = [pos for pos, opcode in _top_level(small_bag.data) if opcode == 0x06]
-
-    def to_a_later_chunk(data: bytearray, x: int) -> None:
-        target = next(c for c in chunks if c > x + 4)
-        struct.pack_into("<I", data, x, target - (x + 4))
     path = small_bag.root / "misleading.mcap"
-    path.write_bytes(_misleading_header(small_bag.data, to_a_later_chunk))
+    path.write_bytes(_misleading_header(small_bag.data, lambda data, x: put(data, x, chunks)))
     report = load_bag(path)
     assert report.records == sorted(small_bag.written, key=lambda r: r.log_time_ns)
     (problem,) = report.problems

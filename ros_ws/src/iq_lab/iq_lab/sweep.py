@@ -38,7 +38,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields, replace
@@ -611,33 +611,48 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"sweep: error: {exc}", file=sys.stderr)
         return 2
+    _make_out(parser, args.out)
+
+    def work() -> None:
+        print(_sweep(spec, args.out, args.workers, args.graph, True, args.relays))
+
+    # The report is a program of its own (iq_lab.report reads the tables through iq_lab.results; the two
+    # modules import neither the other), and matplotlib loads only when a report is wanted.
+    return _locked_then_reported(args.out, work, ["iq_lab.report", str(args.out / RESULTS_NAME), "--out",
+                                                  str(args.out)] if args.report else None)
+
+
+def _make_out(parser: argparse.ArgumentParser, out: Path) -> None:
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
+        out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        parser.error(f"cannot create --out {args.out}: {exc.strerror}")
+        parser.error(f"cannot create --out {out}: {exc.strerror}")
+
+
+def _locked_then_reported(out: Path, work: Callable[[], None], report: list[str] | None) -> int:
+    """`work` with out locked, then the report program (`python -m` and `report`) if any; the exit code.
+    Locked through the report too: a second sweep resuming the finished table would redraw it alongside."""
+    from iq_lab.study import StudyError
+
     try:
-        # Locked through the report too: a second sweep resuming the finished table would redraw it alongside.
-        with lock_out_dir(args.out):
-            path = _sweep(spec, args.out, args.workers, args.graph, True, args.relays)
-            print(path)
-            if args.report:
-                # The report is a program of its own (iq_lab.report reads the tables through iq_lab.results;
-                # the two modules import neither the other), and matplotlib loads only when a report is wanted.
-                done = subprocess.run([sys.executable, "-m", "iq_lab.report", str(path), "--out", str(args.out)])
+        with lock_out_dir(out):
+            work()
+            if report is not None:
+                done = subprocess.run([sys.executable, "-m", *report])
                 if done.returncode != 0:
                     return done.returncode  # the report said why, in one line
-    except (SweepError, ValueError) as exc:  # TableError is a ValueError
+    except (SweepError, StudyError, ValueError) as exc:  # TableError is a ValueError
         print(f"sweep: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:
-        print(f"sweep: error: cannot write {exc.filename or args.out}: {exc.strerror}", file=sys.stderr)
+        print(f"sweep: error: cannot write {exc.filename or out}: {exc.strerror}", file=sys.stderr)
         return 1
     return 0
 
 
 def _study_main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     from iq_lab.design import DesignError, load_study
-    from iq_lab.study import DEFAULT_BATCH, StudyError, run_study
+    from iq_lab.study import DEFAULT_BATCH, run_study
 
     if args.scheduler is not None and args.cluster is not None:
         parser.error("--scheduler and --cluster: one engine at a time")
@@ -652,26 +667,17 @@ def _study_main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> in
     except DesignError as exc:
         print(f"sweep: error: {exc}", file=sys.stderr)
         return 2
-    try:
-        args.out.mkdir(parents=True, exist_ok=True)
-        with lock_out_dir(args.out):
-            run = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler,
-                            cluster_workers=args.cluster, batch=args.batch or DEFAULT_BATCH)
-            print(f"study: {run.cases} cases ({run.ran} run now, {run.resumed} already there), {run.rows} rows in "
-                  f"{args.out / 'results'}, {run.wall_s:.1f} s", file=sys.stderr)
-            print(args.out / "results")
-            if args.report:
-                done = subprocess.run([sys.executable, "-m", "iq_lab.sensitivity", str(args.out), "--out",
-                                       str(args.out)])
-                if done.returncode != 0:
-                    return done.returncode
-    except (SweepError, StudyError) as exc:
-        print(f"sweep: error: {exc}", file=sys.stderr)
-        return 1
-    except OSError as exc:
-        print(f"sweep: error: cannot write {exc.filename or args.out}: {exc.strerror}", file=sys.stderr)
-        return 1
-    return 0
+    _make_out(parser, args.out)
+
+    def work() -> None:
+        run = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler,
+                        cluster_workers=args.cluster, batch=args.batch or DEFAULT_BATCH)
+        print(f"study: {run.cases} cases ({run.ran} run now, {run.resumed} already there), {run.rows} rows in "
+              f"{args.out / 'results'}, {run.wall_s:.1f} s", file=sys.stderr)
+        print(args.out / "results")
+
+    return _locked_then_reported(args.out, work, ["iq_lab.sensitivity", str(args.out), "--out", str(args.out)]
+                                 if args.report else None)
 
 
 if __name__ == "__main__":
