@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 from collections import Counter, defaultdict
 from collections.abc import Mapping, Sequence
@@ -227,9 +228,17 @@ def write_report(source: Path, out_dir: Path) -> Path:
     lines = ["# Study sensitivity report", "",
              f"{len(cases)} cases, {len(rows)} rows, from `{source}`; varied: {', '.join(varied) or 'nothing'}.", ""]
     if refused:
-        reasons = Counter(s.split(":", 2)[1].strip()[:80] if ":" in s else s for s in refused.values())
+        # Grouped by the reason's words (its figures differ from case to case), each with one example.
+        reasons: Counter[str] = Counter()
+        example: dict[str, str] = {}
+        for status in refused.values():
+            why = status.split(":", 1)[1].strip() if ":" in status else status
+            kind = re.sub(r"[-+]?\d[\d.e+-]*", "…", why.split(":")[0])[:90]
+            reasons[kind] += 1
+            example.setdefault(kind, why[:160])
         lines += [f"{len(refused)} cases were not simulated and are left out below (the design space includes "
-                  "points the simulator refuses):", ""] + [f"- {n} × {why}" for why, n in reasons.most_common(5)] + [""]
+                  "points the simulator refuses):", ""]
+        lines += [f"- {n} × {why} (e.g. {example[why]})" for why, n in reasons.most_common(8)] + [""]
     judged = _judged(rows)
     elements = sorted({_element(r) for r in judged})
     lines += ["## Dependability and security", "", "| element | dependability | internal cases | security | "
