@@ -163,3 +163,32 @@ def test_maps_needs_out(capsys):
     with pytest.raises(SystemExit):
         maps.main([])
     assert "--out" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fault_type", ["AG", "BC", "BCG"])
+def test_an_unbalanced_map_is_the_unbalanced_model_point_by_point(fault_type):
+    # scripts/maps --fault: each cell is iq_lab.unbalanced at that ΔZs (in both sequences), judged on the
+    # loops the fault involves; the orange contour is the source's own current (no zero sequence: the
+    # transformer's grounded star supplies it), and it lies inside the axes.
+    from iq_lab.unbalanced import LOOP_NAMES, SequenceSource, unbalanced_network
+
+    system = DEFAULT_SYSTEM
+    arrays = maps.case_maps(system, 0.7, 5.0, 9, fault_type=fault_type)
+    td21, _ = maps.relay_settings(system)
+    loops = [LOOP_NAMES.index(n) for n in maps.FAULTED_LOOPS[fault_type]]
+    for row, col in ((0, 0), (4, 7), (8, 3)):
+        dz = arrays["delta_r_ohm"][col] + 1j * arrays["delta_x_ohm"][row]
+        sol = unbalanced_network(system, fault_type, 0.7, 5.0, SequenceSource((dz, dz)), reach=td21.reach)
+        margin = max(sol.psi_op[k] - sol.psi_rst[k] for k in loops) / system.v_base_phase_v
+        assert arrays["psi_margin_pu"][row, col] == pytest.approx(margin, rel=1e-12)
+        i_source = sol.i - sol.i.sum() / 3.0
+        assert arrays["i_s_pu"][row, col] == pytest.approx(np.abs(i_source).max() / system.i_base_a, rel=1e-12)
+    i_s = arrays["i_s_pu"]
+    assert i_s.min() < system.i_limit_pu < i_s.max()  # the contour is on the map
+    assert str(arrays["fault_type"]) == fault_type
+
+
+def test_maps_of_an_unbalanced_fault_type_are_named_by_it(tmp_path):
+    assert maps.main(["--out", str(tmp_path), "--points", "5", "--dpi", "30", "--fault", "BC"]) == 0
+    names = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert len(names) == len(maps.INTERNAL + maps.EXTERNAL) and all(n.startswith("map_BC_mf") for n in names)

@@ -28,7 +28,8 @@ from grid_sim.system import DEFAULT_SYSTEM, ZONE1_REACH, TestSystem
 from iq_relay.core import QuadSettings, TD21Settings, zone_contains
 from iq_lab.analytical import IQSolution, iq_network, prefault
 
-__all__ = ["INTERNAL", "EXTERNAL", "SteadyState", "Trajectory", "relay_settings", "steady_state", "contour_extent_ohm",
+__all__ = ["INTERNAL", "EXTERNAL", "SteadyState", "Trajectory", "relay_settings", "steady_state", "unbalanced_state",
+           "FAULTED_LOOPS", "MAP_FAULTS", "contour_extent_ohm",
            "map_ranges_ohm", "case_maps", "figure", "draw", "main"]
 
 # SPEC §5: nine internal and six external cases.
@@ -91,6 +92,53 @@ def steady_state(system: TestSystem, m_f: Any, r_f_ohm: Any, dz_s_ohm: Any = 0.0
     return SteadyState(sol, sol.psi_op > sol.psi_rst, inside)
 
 
+# The loops a fault of each type involves (those that must see it), and whether each is a ground loop.
+FAULTED_LOOPS = {"AG": ("AG",), "BC": ("BC",), "BCG": ("BG", "CG", "BC")}
+MAP_FAULTS = ("ABCG", *FAULTED_LOOPS)
+
+
+def unbalanced_state(system: TestSystem, fault_type: str, m_f: float, r_f_ohm: float, dz_s_ohm: Any = 0.0,
+                     de_s_v: Any = 0.0) -> dict[str, Any]:
+    """An unbalanced fault (iq_lab.unbalanced) at ΔZs in both the positive and the negative sequence (a
+    limiter acting on the whole current, as GFM1's) and ΔE_s in the positive one, judged on the loops the
+    fault involves: the largest ψ_op − ψ_rst of them (the element trips on any), whether any of their
+    steady-state apparent impedances lies in zone 1, the source's largest phase current, and the first
+    faulted loop's apparent impedance."""
+    from iq_lab.unbalanced import LOOP_NAMES, SequenceSource, unbalanced_network
+
+    td21, quad = relay_settings(system)
+    sol = unbalanced_network(system, fault_type, m_f, r_f_ohm, SequenceSource((dz_s_ohm, dz_s_ohm), (de_s_v, 0j)),
+                             reach=td21.reach, k_restraint=td21.k_restraint)
+    loops = [LOOP_NAMES.index(n) for n in FAULTED_LOOPS[fault_type]]
+    z = sol.apparent_impedance_ohm
+    inside = np.any([zone_contains(quad.zone1, quad.z1_ohm, z[k], LOOP_NAMES[k].endswith("G")) for k in loops],
+                    axis=0)
+    return dict(psi_margin_v=np.max((sol.psi_op - sol.psi_rst)[loops], axis=0), zone1_inside=inside,
+                i_s_a=_source_current_a(sol.i), apparent_impedance_ohm=z[loops[0]])
+
+
+def _source_current_a(i_relay: np.ndarray) -> Any:
+    """The source's largest phase current: the relay's without its zero sequence, which the Δ/Y0
+    transformer's grounded star supplies and the inverter behind the Δ never carries."""
+    return np.abs(i_relay - i_relay.sum(axis=0) / 3.0).max(axis=0)
+
+
+def _current_a(system: TestSystem, fault_type: str, m_f: Any, r_f: Any, dz: Any, de: Any) -> Any:
+    """The source's largest phase current (A RMS) in the fault steady state (_source_current_a)."""
+    if fault_type == "ABCG":
+        return np.abs(iq_network(system, m_f=m_f, r_f_ohm=r_f, dz_s_ohm=dz, de_s_v=de).i_s)
+    from iq_lab.unbalanced import SequenceSource, unbalanced_network
+
+    m_all, r_all, dz = np.broadcast_arrays(np.asarray(m_f, float), np.asarray(r_f, float), np.asarray(dz, complex))
+    out = np.empty(m_all.shape)
+    # One case at a time: the model takes m_f and R_f as scalars (ΔZs as an array).
+    for index in np.ndindex(*m_all.shape[:-1]):
+        m, r = float(m_all[index][0]), float(r_all[index][0])
+        sol = unbalanced_network(system, fault_type, m, r, SequenceSource((dz[index], dz[index]), (de, 0j)))
+        out[index] = _source_current_a(sol.i)
+    return out
+
+
 def _emf_reduction_v(system: TestSystem, de_pu: float) -> complex:
     """ΔE_s of de_pu at the pre-fault EMF's angle, V RMS."""
     e_pre = prefault(system).e_source
@@ -98,7 +146,7 @@ def _emf_reduction_v(system: TestSystem, de_pu: float) -> complex:
 
 
 def contour_extent_ohm(system: TestSystem, faults: Iterable[tuple[float, float]], i_limit_pu: float,
-                       de_pu: float = 0.0, n_angles: int = 91) -> float:
+                       de_pu: float = 0.0, n_angles: int = 91, fault_type: str = "ABCG") -> float:
     """The largest |ΔZs| with ΔR_s, ΔX_s ≥ 0 on the contour |I_s| = i_limit_pu, over the faults (m_f, R_f).
 
     Along each direction of ΔZs the current falls from the fault current at ΔZs = 0 towards zero; the
@@ -113,8 +161,7 @@ def contour_extent_ohm(system: TestSystem, faults: Iterable[tuple[float, float]]
     i_limit_a = i_limit_pu * system.i_base_a
 
     def excess(rho: np.ndarray) -> np.ndarray:
-        return np.abs(iq_network(system, m_f=m_f, r_f_ohm=r_f, dz_s_ohm=rho * direction, de_s_v=de_s_v).i_s) \
-            - i_limit_a
+        return _current_a(system, fault_type, m_f, r_f, rho * direction, de_s_v) - i_limit_a
 
     # Out to 100 pu, where |I_s| is far below any limit (the source branch is nearly open).
     rho = np.concatenate([[0.0], system.z_base_ohm * np.geomspace(1e-3, 100.0, 300)])[None, None, :]
@@ -133,14 +180,15 @@ def contour_extent_ohm(system: TestSystem, faults: Iterable[tuple[float, float]]
 
 
 def map_ranges_ohm(system: TestSystem, faults: Iterable[tuple[float, float]], de_pu: float = 0.0,
-                   trajectories: Sequence[Trajectory] = ()) -> tuple[tuple[float, float], tuple[float, float]]:
+                   trajectories: Sequence[Trajectory] = (), fault_type: str = "ABCG",
+                   ) -> tuple[tuple[float, float], tuple[float, float]]:
     """The ΔR_s and ΔX_s ranges of a set of maps read side by side.
 
     From 0 to the farthest point of the |I_s| = i_limit contour over the set, plus the margin (one z_base
     when no case reaches the limit: there is no contour to hold then), widened with the margin where a
     trajectory leaves that window by more than TRAJECTORY_SLACK of it; the ends on multiples of AXIS_STEP_OHM.
     """
-    extent = contour_extent_ohm(system, faults, system.i_limit_pu, de_pu) or system.z_base_ohm
+    extent = contour_extent_ohm(system, faults, system.i_limit_pu, de_pu, fault_type=fault_type) or system.z_base_ohm
     lo, hi = np.zeros(2), np.full(2, (1.0 + AXIS_MARGIN) * extent)
     slack, pad = TRAJECTORY_SLACK * (hi - lo), AXIS_MARGIN * (hi - lo)
     for tr in trajectories:
@@ -156,28 +204,34 @@ def map_ranges_ohm(system: TestSystem, faults: Iterable[tuple[float, float]], de
 
 def case_maps(system: TestSystem, m_f: float, r_f_ohm: float, n_points: int, de_pu: float = 0.0,
               r_range_ohm: tuple[float, float] | None = None,
-              x_range_ohm: tuple[float, float] | None = None) -> dict[str, np.ndarray]:
+              x_range_ohm: tuple[float, float] | None = None, fault_type: str = "ABCG") -> dict[str, np.ndarray]:
     """The arrays of one case; de_pu reduces the source EMF magnitude by that many pu at its angle.
 
     The ranges default to map_ranges_ohm of this case alone; a set of maps meant to be read side by side
     passes the ranges of the whole set.
     """
     if r_range_ohm is None or x_range_ohm is None:
-        r_default, x_default = map_ranges_ohm(system, [(m_f, r_f_ohm)], de_pu)
+        r_default, x_default = map_ranges_ohm(system, [(m_f, r_f_ohm)], de_pu, fault_type=fault_type)
         r_range_ohm, x_range_ohm = r_range_ohm or r_default, x_range_ohm or x_default
     dr_axis = np.linspace(*r_range_ohm, n_points)
     dx_axis = np.linspace(*x_range_ohm, n_points)
     dr, dx = np.meshgrid(dr_axis, dx_axis)  # rows: ΔX_s, columns: ΔR_s
-    state = steady_state(system, m_f, r_f_ohm, dr + 1j * dx, _emf_reduction_v(system, de_pu))
-    sol = state.solution
+    if fault_type == "ABCG":
+        state = steady_state(system, m_f, r_f_ohm, dr + 1j * dx, _emf_reduction_v(system, de_pu))
+        sol = state.solution
+        arrays = dict(psi_margin_v=sol.psi_op - sol.psi_rst, zone1_inside=state.zone1_inside,
+                      i_s_a=np.abs(sol.i_s), apparent_impedance_ohm=sol.apparent_impedance_ohm)
+    else:
+        arrays = unbalanced_state(system, fault_type, m_f, r_f_ohm, dr + 1j * dx, _emf_reduction_v(system, de_pu))
     return dict(
         delta_r_ohm=dr_axis, delta_x_ohm=dx_axis,
-        psi_margin_pu=(sol.psi_op - sol.psi_rst) / system.v_base_phase_v,
-        zone1_inside=state.zone1_inside,
-        i_s_pu=np.abs(sol.i_s) / system.i_base_a,
-        apparent_impedance_ohm=sol.apparent_impedance_ohm,
+        psi_margin_pu=arrays["psi_margin_v"] / system.v_base_phase_v,
+        zone1_inside=arrays["zone1_inside"],
+        i_s_pu=arrays["i_s_a"] / system.i_base_a,
+        apparent_impedance_ohm=arrays["apparent_impedance_ohm"],
         m_f=np.array(m_f), r_f_ohm=np.array(r_f_ohm), de_pu=np.array(de_pu),
         z_base_ohm=np.array(system.z_base_ohm), i_limit_pu=np.array(system.i_limit_pu),
+        fault_type=np.array(fault_type),
     )
 
 
@@ -262,7 +316,8 @@ def figure(maps: dict[str, np.ndarray], trajectories: Sequence[Trajectory] = ())
         ax.secondary_yaxis("right", functions=(to_pu, to_ohm)).set_ylabel(r"$\Delta X_s$ (pu)", fontsize=9)
         ax.set_aspect("equal")
     handles = [Line2D([], [], color="#e6550d", lw=1.8)]
-    labels = [rf"$|I_s|$ = {i_limit:g} pu (the limiters' target)"]
+    labels = [rf"$|I_s|$ = {i_limit:g} pu (the limiters' target)" +
+              ("" if str(maps.get("fault_type", "ABCG")) == "ABCG" else ", the source's largest phase")]
     if trajectories:
         h, lab = ax2.get_legend_handles_labels()
         handles += h + [Line2D([], [], marker="o", mfc="white", mec="k", ls="none"),
@@ -270,7 +325,10 @@ def figure(maps: dict[str, np.ndarray], trajectories: Sequence[Trajectory] = ())
         labels += [f"EMT $\\Delta Z_s(t)$, {name}" for name in lab] + ["one cycle after inception", "end of the run"]
     fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncol=min(len(labels), 4), frameon=False)
     kind = "internal" if m_f < ZONE1_REACH else "external"
-    fig.suptitle(rf"Balanced fault at $m_f$ = {m_f:g} ({kind}, reach {ZONE1_REACH:g}), $R_f$ = {r_f:g} Ω, "
+    fault_type = str(maps.get("fault_type", "ABCG"))
+    what = "Balanced fault" if fault_type == "ABCG" else \
+        f"{fault_type} fault (loops {', '.join(FAULTED_LOOPS[fault_type])}; ΔZs in both sequences)"
+    fig.suptitle(rf"{what} at $m_f$ = {m_f:g} ({kind}, reach {ZONE1_REACH:g}), $R_f$ = {r_f:g} Ω, "
                  rf"$\Delta E_s$ = {float(maps['de_pu']):g} pu" "\n"
                  rf"pu of $Z_{{base}}$ = {z_base:.1f} Ω (220 kV, 300 MVA)", fontsize=11)
     return fig
@@ -301,6 +359,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--de-pu", type=float, default=0.0,
                         help="EMF reduction ΔE_s in pu, at the pre-fault EMF angle, in [0, 1) (default 0)")
     parser.add_argument("--dpi", type=_whole_number, default=150, help=f"{DPI_RANGE[0]}–{DPI_RANGE[1]} (default 150)")
+    parser.add_argument("--fault", choices=MAP_FAULTS, default="ABCG",
+                        help="fault type: ABCG (SPEC §5, default) or an unbalanced one (iq_lab.unbalanced; ΔZs in "
+                             "the positive and negative sequence, the faulted loops judged)")
     args = parser.parse_args(argv)
     for name, value, (lo, hi) in (("--points", args.points, POINTS_RANGE), ("--dpi", args.dpi, DPI_RANGE)):
         if not lo <= value <= hi:
@@ -315,21 +376,21 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         parser.error(f"cannot create --out {args.out}: {exc.strerror}")
     try:
-        _write_maps(args.out, args.points, args.de_pu, args.dpi)
+        _write_maps(args.out, args.points, args.de_pu, args.dpi, args.fault)
     except OSError as exc:
         print(f"maps: error: cannot write {exc.filename or args.out}: {exc.strerror}", file=sys.stderr)
         return 1
     return 0
 
 
-def _write_maps(out: Path, points: int, de_pu: float, dpi: int) -> None:
+def _write_maps(out: Path, points: int, de_pu: float, dpi: int, fault_type: str = "ABCG") -> None:
     """The SPEC §5 cases' arrays and PNGs in out, each path printed as it is written."""
     system = DEFAULT_SYSTEM
     faults = INTERNAL + EXTERNAL
-    ranges = map_ranges_ohm(system, faults, de_pu)  # one range: the maps compare side by side
+    ranges = map_ranges_ohm(system, faults, de_pu, fault_type=fault_type)  # one range: the maps side by side
     for m_f, r_f in faults:
-        maps = case_maps(system, m_f, r_f, points, de_pu, *ranges)
-        stem = f"map_mf{m_f:g}_rf{r_f:g}"
+        maps = case_maps(system, m_f, r_f, points, de_pu, *ranges, fault_type=fault_type)
+        stem = f"map_mf{m_f:g}_rf{r_f:g}" if fault_type == "ABCG" else f"map_{fault_type}_mf{m_f:g}_rf{r_f:g}"
         np.savez_compressed(out / f"{stem}.npz", **maps)  # type: ignore[arg-type]  # numpy's stub: allow_pickle
         draw(maps, out / f"{stem}.png", dpi)
         print(out / f"{stem}.png")

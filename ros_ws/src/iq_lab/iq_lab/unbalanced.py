@@ -45,6 +45,7 @@ import cmath
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -78,7 +79,8 @@ class SequenceSource:
 
 @dataclass(frozen=True)
 class UnbalancedSolution:
-    """The relay's phasors (phases a, b, c; into the line) before and during the fault, and the loops'."""
+    """The relay's phasors (phases a, b, c on the first axis; into the line) before and during the fault,
+    and the loops' (six on the first axis)."""
 
     v_pre: np.ndarray
     i_pre: np.ndarray
@@ -90,21 +92,28 @@ class UnbalancedSolution:
     k_restraint: float
 
     def loops(self, v: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(6,) loop voltages and currents in LOOP_NAMES order."""
+        """Loop voltages and currents, LOOP_NAMES order on the first axis."""
         k0 = (self.z0_line_ohm - self.z1_line_ohm) / (3.0 * self.z1_line_ohm)
         pairs = ((0, 1), (1, 2), (2, 0))
-        return (np.r_[v, [v[x] - v[y] for x, y in pairs]],
-                np.r_[i + k0 * i.sum(), [i[x] - i[y] for x, y in pairs]])
+        residual = k0 * i.sum(axis=0)
+        return (np.stack([v[0], v[1], v[2], *[v[x] - v[y] for x, y in pairs]]),
+                np.stack([i[0] + residual, i[1] + residual, i[2] + residual, *[i[x] - i[y] for x, y in pairs]]))
+
+    def _pre(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pre-fault phasors with axes to broadcast against the fault state's (a map's grid)."""
+        shape = self.v_pre.shape + (1,) * (np.ndim(self.v) - 1)
+        return self.v_pre.reshape(shape), self.i_pre.reshape(shape)
 
     @property
     def psi_op(self) -> np.ndarray:
-        dv, di = self.loops(self.v - self.v_pre, self.i - self.i_pre)
+        v_pre, i_pre = self._pre()
+        dv, di = self.loops(self.v - v_pre, self.i - i_pre)
         return np.abs(dv - self.reach * self.z1_line_ohm * di)
 
     @property
     def psi_rst(self) -> np.ndarray:
-        v, i = self.loops(self.v_pre, self.i_pre)
-        return self.k_restraint * np.abs(v - self.reach * self.z1_line_ohm * i)
+        v, i = self.loops(*self._pre())
+        return self.k_restraint * np.abs(v - self.reach * self.z1_line_ohm * i) * np.ones(np.shape(self.v)[1:])
 
     @property
     def apparent_impedance_ohm(self) -> np.ndarray:
@@ -122,68 +131,76 @@ def _check(fault_type: str, m_f: float, r_f_ohm: float) -> None:
         raise ValueError(f"r_f_ohm must be >= 0, got {r_f_ohm!r}")
 
 
-def _fault_currents(fault_type: str, v_oc: np.ndarray, z_th: np.ndarray, r_f: float) -> np.ndarray:
-    """(I0, I1, I2) leaving each sequence network at the fault point."""
+def _fault_currents(fault_type: str, v_oc: list[Any], z_th: list[Any], r_f: float) -> list[Any]:
+    """[I0, I1, I2] leaving each sequence network at the fault point (arrays broadcast)."""
     if fault_type == "AG":
-        return np.full(3, v_oc.sum() / (z_th.sum() + 3.0 * r_f))
+        i = (v_oc[0] + v_oc[1] + v_oc[2]) / (z_th[0] + z_th[1] + z_th[2] + 3.0 * r_f)
+        return [i, i, i]
     if fault_type == "BC":
         i1 = (v_oc[1] - v_oc[2]) / (z_th[1] + z_th[2] + 2.0 * r_f)
-        return np.array([0j, i1, -i1])
-    zr = z_th + r_f
+        return [0.0 * i1, i1, -i1]
+    zr = [z + r_f for z in z_th]
     if fault_type == "BCG":
-        v_common = (v_oc / zr).sum() / (1.0 / zr).sum()
-        return (v_oc - v_common) / zr
-    out = v_oc / zr  # ABCG: each sequence through its R_f
+        v_common = sum(v / z for v, z in zip(v_oc, zr)) / sum(1.0 / z for z in zr)
+        return [(v - v_common) / z for v, z in zip(v_oc, zr)]
+    out = [v / z for v, z in zip(v_oc, zr)]  # ABCG: each sequence through its R_f
     if fault_type == "ABC":
-        out[0] = 0j  # a floating star carries no zero sequence
+        out[0] = 0.0 * out[0]  # a floating star carries no zero sequence
     return out
+
+
+def _phases(seq: list[Any]) -> np.ndarray:
+    """(3, ...) phase phasors from [zero, positive, negative] (arrays broadcast)."""
+    x = np.broadcast_arrays(*[np.asarray(q, dtype=complex) for q in seq])
+    return np.einsum("pk,k...->p...", FORTESCUE, np.stack(x))
 
 
 def unbalanced_network(system: TestSystem, fault_type: str, m_f: float, r_f_ohm: float,
                        source: SequenceSource = SequenceSource(), *, reach: float = 0.8,
                        k_restraint: float = 1.0) -> UnbalancedSolution:
-    """The steady state of a fault of `fault_type` at m_f through R_f per faulted phase (scalars)."""
+    """The steady state of a fault of `fault_type` at m_f through R_f per faulted phase. The source's ΔZs,
+    ΔE_s and currents may be arrays (they broadcast: a map over ΔZs); the phasors are then (3, ...)."""
     _check(fault_type, m_f, r_f_ohm)
     op = prefault(system)
     f = system.f_hz
-    zl = np.array([system.line.z0_ohm(f), system.line.z1_ohm(f), system.line.z1_ohm(f)])
-    zg = np.array([system.z_grid0_ohm, system.z_grid_ohm, system.z_grid_ohm])
-    eg = np.array([0j, op.e_grid, 0j])
-    zt = system.z_transformer_ohm
-    zs = source_impedance_ohm(system)
-    z_remote = zg + (1.0 - m_f) * zl
-    current = source.current_a is not None
-    if current:
-        assert source.current_a is not None
-        j = np.array([0j, *source.current_a])
-    else:
-        z_src = np.array([zt, zs + source.dz_s_ohm[0], zs + source.dz_s_ohm[1]])
-        e_src = np.array([0j, op.e_source - source.de_s_v[0], -source.de_s_v[1]])
-    # Each sequence without the fault: the current into the line at bus 1 and the fault point's voltage.
-    v_oc = np.zeros(3, complex)
-    z_th = np.zeros(3, complex)
-    i_nf = np.zeros(3, complex)
-    share = np.zeros(3, complex)  # of a current drawn at the fault point, the part that comes from bus 1
+    zl = [system.line.z0_ohm(f), system.line.z1_ohm(f), system.line.z1_ohm(f)]
+    z_remote = [zg + (1.0 - m_f) * z for zg, z in zip((system.z_grid0_ohm, system.z_grid_ohm, system.z_grid_ohm), zl)]
+    eg = [0j, op.e_grid, 0j]
+    zt, zs = system.z_transformer_ohm, source_impedance_ohm(system)
+    current = source.current_a
+    # Each sequence without the fault: the current into the line at bus 1, the fault point's Thevenin
+    # voltage and impedance, and the part of a current drawn at the fault point that comes from bus 1.
+    i_nf: list[Any] = []
+    v_oc: list[Any] = []
+    z_th: list[Any] = []
+    share: list[Any] = []
     for k in range(3):
-        if current and k > 0:
-            i_nf[k] = j[k]
-            z_th[k], share[k] = z_remote[k], 0j
+        z_src: Any
+        e_k: Any
+        i_k: Any
+        if current is not None and k > 0:
+            i_k = np.asarray(current[k - 1], dtype=complex)
+            z_th.append(z_remote[k] + 0.0 * i_k)
+            share.append(0.0 * i_k)
         else:
-            z_loc = (zt if current else z_src[k]) + m_f * zl[k]
-            e_k = 0j if current else e_src[k]
-            i_nf[k] = (e_k - eg[k]) / (z_loc + z_remote[k])
-            z_th[k] = z_loc * z_remote[k] / (z_loc + z_remote[k])
-            share[k] = z_remote[k] / (z_loc + z_remote[k])
-        v_oc[k] = eg[k] + z_remote[k] * i_nf[k]
+            if current is not None:  # the zero sequence behind a current source: the transformer's leakage
+                z_src, e_k = zt, 0j
+            else:
+                z_src = zs + np.asarray(source.dz_s_ohm[k - 1], dtype=complex) if k else zt
+                e_k = (op.e_source - np.asarray(source.de_s_v[0], dtype=complex) if k == 1 else
+                       -np.asarray(source.de_s_v[1], dtype=complex) if k == 2 else 0j)
+            z_loc = z_src + m_f * zl[k]
+            i_k = (e_k - eg[k]) / (z_loc + z_remote[k])
+            z_th.append(z_loc * z_remote[k] / (z_loc + z_remote[k]))
+            share.append(z_remote[k] / (z_loc + z_remote[k]))
+        i_nf.append(i_k)
+        v_oc.append(eg[k] + z_remote[k] * i_k)
     i_f = _fault_currents(fault_type, v_oc, z_th, r_f_ohm)
-    i_seq = i_nf + share * i_f
+    i_seq = [i_nf[k] + share[k] * i_f[k] for k in range(3)]
     # Bus 1's voltage: the fault point's plus the drop along m_f of the line.
-    v_fault = v_oc - z_th * i_f
-    v_seq = v_fault + m_f * zl * i_seq
-    v_pre = FORTESCUE @ np.array([0j, op.v_bus1, 0j])
-    i_pre = FORTESCUE @ np.array([0j, op.i_bus1, 0j])
-    return UnbalancedSolution(v_pre, i_pre, FORTESCUE @ v_seq, FORTESCUE @ i_seq, complex(zl[1]), complex(zl[0]),
-                              reach, k_restraint)
+    v_seq = [v_oc[k] - z_th[k] * i_f[k] + m_f * zl[k] * i_seq[k] for k in range(3)]
+    return UnbalancedSolution(_phases([0j, op.v_bus1, 0j]), _phases([0j, op.i_bus1, 0j]), _phases(v_seq),
+                              _phases(i_seq), complex(zl[1]), complex(zl[0]), reach, k_restraint)
 
 
 # --- the same circuit, solved directly in phase quantities ---------------------------------------------
