@@ -134,6 +134,8 @@ def test_a_study_file_gives_the_same_cases_on_every_run_with_the_same_seed(tmp_p
     ({"grid": {"sir": [0.3]}}, "unknown dimension 'sir'"),
     ({"grids": {"m_f": [0.5]}}, "unknown key 'grids'"),
     ({}, "needs a grid, a design or both"),
+    ({"design": ["lhs", 8]}, "design: a mapping"),
+    ({"grid": {"m_f": 0.5}}, "takes a list of values"),
     ({"grid": {"m_f": [0.5]}, "duration_s": 0.1}, "duration_s must be in"),
 ])
 def test_a_study_file_that_cannot_be_run_is_refused_with_the_reason(change: dict, says: str) -> None:

@@ -336,9 +336,9 @@ def study_from_mapping(doc: Any) -> Study:
         if len(set(checked)) != len(checked):
             raise DesignError(f"grid: {name} repeats a value: {values}")
         axes.append((name, checked))
-    samples, method, sampled = ([{}], "", []) if "design" not in doc else _samples(doc["design"])
     if not isinstance(doc.get("design", {}), Mapping):
         raise DesignError("design: a mapping (method, n, seed, dimensions)")
+    samples, method, sampled = ([{}], "", []) if "design" not in doc else _samples(doc["design"])
     clash = sorted((set(fixed) | {n for n, _ in axes}) & set(sampled)) or sorted(set(fixed) & {n for n, _ in axes})
     if clash:
         raise DesignError(f"{clash[0]} is given twice (fixed, grid and design each take a dimension once)")
