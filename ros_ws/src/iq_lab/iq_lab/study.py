@@ -22,6 +22,7 @@ functions of this module, the points plain mappings.
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import json
 import math
@@ -29,9 +30,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -232,25 +231,14 @@ Batches = Sequence[list[dict[str, Any]]]
 
 
 def _local(batches: Batches, duration_s: float | None, workers: int) -> Iterator[list[dict[str, Any]]]:
-    from iq_lab.sweep import can_fork_workers
+    from iq_lab.sweep import in_processes
 
-    if workers == 1:
-        for batch in batches:
-            yield run_batch(batch, duration_s)
-        return
-    forking = can_fork_workers()  # its docstring: the first batch here, then workers forked ready to go
-    if forking:
-        yield run_batch(batches[0], duration_s)
-        batches = batches[1:]
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("fork" if forking else "spawn")) as pool:
-        futures = [pool.submit(run_batch, batch, duration_s) for batch in batches]
-        for future in as_completed(futures):
-            yield future.result()
+    return in_processes(functools.partial(run_batch, duration_s=duration_s), batches, workers)
 
 
 def _dask(batches: Batches, duration_s: float | None, scheduler: str | None,
           cluster_workers: int | None) -> Iterator[list[dict[str, Any]]]:
-    from distributed import Client, LocalCluster, as_completed as dask_completed
+    from distributed import Client, LocalCluster, as_completed
 
     cluster = None
     if scheduler is None:
@@ -267,7 +255,7 @@ def _dask(batches: Batches, duration_s: float | None, scheduler: str | None,
             # and what it returns arrives once.
             futures = [client.submit(run_batch, batch, duration_s, key=f"study-{case_id(batch[0])}-{len(batch)}",
                                      retries=1, pure=False) for batch in batches]
-            for future in dask_completed(futures):
+            for future in as_completed(futures):
                 try:
                     rows = future.result()
                 except Exception as exc:  # the task's own error, or KilledWorker: it took down workers

@@ -44,7 +44,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields, replace
 from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
@@ -66,8 +66,11 @@ from iq_lab.trajectory import BALANCED_FAULTS, CaseEstimate, estimate_case, reco
 
 __all__ = ["SweepSpec", "SweepCase", "SweepRow", "SweepError", "CaseResult", "cases", "run_case", "run_graph_case",
            "selected_cases", "result_columns", "case_columns", "read_results", "read_estimates", "run_sweep",
-           "lock_out_dir", "judge_record", "can_fork_workers", "system_for_sir", "frt_label", "TableError",
+           "lock_out_dir", "judge_record", "can_fork_workers", "in_processes", "system_for_sir", "frt_label", "TableError",
            "RESULT_COLUMNS", "ESTIMATE_COLUMNS", "main"]
+
+_T = TypeVar("_T")
+_R = TypeVar("_R")
 
 # SPEC §1 fault matrix.
 SPEC_SOURCES = ("SG", "GFM1", "GFM2")
@@ -428,19 +431,24 @@ def can_fork_workers() -> bool:
     return threading.active_count() == 1 and "rclpy" not in sys.modules and "fork" in get_all_start_methods()
 
 
-def _run_offline(todo: Sequence[tuple[SweepCase, Path | None, Sequence[Relay]]], workers: int) -> Iterator[CaseResult]:
-    if workers == 1 or len(todo) <= 1:
-        for case, traces, relays in todo:
-            yield run_case(case, traces, relays)
+def in_processes(fn: Callable[[_T], _R], items: Sequence[_T], workers: int, chunksize: int = 1) -> Iterator[_R]:
+    """fn of each item, in order: here with one worker (or one item), else in `workers` processes, forked
+    ready to go where can_fork_workers says so (the first item then runs here), spawned otherwise. fn
+    must be a module's function (or a partial of one): spawned workers import it."""
+    if workers == 1 or len(items) <= 1:
+        yield from map(fn, items)
         return
-    # Each worker takes a few cases per message to keep the per-case overhead low.
     forking = can_fork_workers()
     if forking:
-        yield _run_item(todo[0])
-        todo = todo[1:]
-    chunksize = max(1, min(8, len(todo) // (4 * workers)))
+        yield fn(items[0])
+        items = items[1:]
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("fork" if forking else "spawn")) as pool:
-        yield from pool.map(_run_item, todo, chunksize=chunksize)
+        yield from pool.map(fn, items, chunksize=chunksize)
+
+
+def _run_offline(todo: Sequence[tuple[SweepCase, Path | None, Sequence[Relay]]], workers: int) -> Iterator[CaseResult]:
+    # Each worker takes a few cases per message to keep the per-case overhead low.
+    return in_processes(_run_item, todo, workers, chunksize=max(1, min(8, len(todo) // (4 * workers))))
 
 
 def _run_item(item: tuple[SweepCase, Path | None, Sequence[Relay]]) -> CaseResult:
