@@ -33,7 +33,7 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -256,7 +256,7 @@ class Study:
     method: str = ""  # "sobol", "lhs" or "" (a grid alone)
     source: dict[str, Any] = field(default_factory=dict)  # the file's content, for the results' metadata
 
-    @property
+    @cached_property
     def ids(self) -> list[str]:
         return [case_id(p) for p in self.points]
 
@@ -339,9 +339,10 @@ def study_from_mapping(doc: Any) -> Study:
     if not isinstance(doc.get("design", {}), Mapping):
         raise DesignError("design: a mapping (method, n, seed, dimensions)")
     samples, method, sampled = ([{}], "", []) if "design" not in doc else _samples(doc["design"])
-    clash = sorted((set(fixed) | {n for n, _ in axes}) & set(sampled)) or sorted(set(fixed) & {n for n, _ in axes})
-    if clash:
-        raise DesignError(f"{clash[0]} is given twice (fixed, grid and design each take a dimension once)")
+    named = [*fixed, *(n for n, _ in axes), *sampled]
+    twice = sorted({n for n in named if named.count(n) > 1})
+    if twice:
+        raise DesignError(f"{twice[0]} is given twice (fixed, grid and design each take a dimension once)")
     points = []
     for sample in samples:
         for combo in itertools.product(*(values for _, values in axes)):

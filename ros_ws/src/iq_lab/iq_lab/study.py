@@ -310,13 +310,9 @@ def run_study(study: Study, out_dir: Path, *, workers: int = 1, scheduler: str |
     out_dir.mkdir(parents=True, exist_ok=True)
     _check_same_study(out_dir, study)
     done = done_cases(out_dir)
-    todo, seen = [], set()
-    for point in study.points:
-        cid = case_id(point)
-        if cid not in done and cid not in seen:  # a study that names one case twice runs it once
-            seen.add(cid)
-            todo.append(point)
-    total = len(done & set(study.ids)) + len(todo)
+    # A study that names one case twice runs it once (the same id is the same values).
+    todo = list({cid: point for cid, point in zip(study.ids, study.points) if cid not in done}.values())
+    total = len(set(study.ids))
     if done:
         print(f"study: resuming: {total - len(todo)} of {total} cases already in {out_dir / PARTS_DIR}; "
               f"running {len(todo)}", file=sys.stderr, flush=True)
