@@ -188,6 +188,14 @@ def test_an_unbalanced_map_is_the_unbalanced_model_point_by_point(fault_type):
     assert str(arrays["fault_type"]) == fault_type
 
 
+def test_the_contour_extent_of_a_set_of_unbalanced_faults_is_the_farthest_of_each_alone():
+    # The faults of a set are solved one call each over the whole ΔZs array: each with its own ΔZs.
+    faults = [(0.9, 5.0), (0.7, 10.0), (0.2, 0.0)]  # the farthest last: each fault is solved with its own ΔZs
+    each = [maps.contour_extent_ohm(DEFAULT_SYSTEM, [f], 1.2, fault_type="BCG") for f in faults]
+    assert len(set(each)) == 3
+    assert maps.contour_extent_ohm(DEFAULT_SYSTEM, faults, 1.2, fault_type="BCG") == max(each)
+
+
 def test_maps_of_an_unbalanced_fault_type_are_named_by_it(tmp_path):
     assert maps.main(["--out", str(tmp_path), "--points", "5", "--dpi", "30", "--fault", "BC"]) == 0
     names = sorted(p.name for p in tmp_path.glob("*.png"))

@@ -129,14 +129,13 @@ def _current_a(system: TestSystem, fault_type: str, m_f: Any, r_f: Any, dz: Any,
         return np.abs(iq_network(system, m_f=m_f, r_f_ohm=r_f, dz_s_ohm=dz, de_s_v=de).i_s)
     from iq_lab.unbalanced import SequenceSource, unbalanced_network
 
-    m_all, r_all, dz = np.broadcast_arrays(np.asarray(m_f, float), np.asarray(r_f, float), np.asarray(dz, complex))
-    out = np.empty(m_all.shape)
-    # One case at a time: the model takes m_f and R_f as scalars (ΔZs as an array).
-    for index in np.ndindex(*m_all.shape[:-1]):
-        m, r = float(m_all[index][0]), float(r_all[index][0])
-        sol = unbalanced_network(system, fault_type, m, r, SequenceSource((dz[index], dz[index]), (de, 0j)))
-        out[index] = _source_current_a(sol.i)
-    return out
+    # m_f and R_f of shape (F, 1, ...), ΔZs of (1 or F, ...), as contour_extent_ohm lays them out: one call a
+    # fault case (the model takes m_f and R_f as scalars, ΔZs as an array).
+    faults = list(zip(np.ravel(m_f), np.ravel(r_f)))
+    dz = np.broadcast_to(np.asarray(dz, dtype=complex), (len(faults), *np.shape(dz)[1:]))
+    return np.stack([_source_current_a(unbalanced_network(system, fault_type, float(m), float(r),
+                                                          SequenceSource((dz[k], dz[k]), (de, 0j))).i)
+                     for k, (m, r) in enumerate(faults)])
 
 
 def _emf_reduction_v(system: TestSystem, de_pu: float) -> complex:

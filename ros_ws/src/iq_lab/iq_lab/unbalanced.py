@@ -138,14 +138,14 @@ def _fault_currents(fault_type: str, v_oc: list[Any], z_th: list[Any], r_f: floa
         return [i, i, i]
     if fault_type == "BC":
         i1 = (v_oc[1] - v_oc[2]) / (z_th[1] + z_th[2] + 2.0 * r_f)
-        return [0.0 * i1, i1, -i1]
+        return [0j, i1, -i1]
     zr = [z + r_f for z in z_th]
     if fault_type == "BCG":
         v_common = sum(v / z for v, z in zip(v_oc, zr)) / sum(1.0 / z for z in zr)
         return [(v - v_common) / z for v, z in zip(v_oc, zr)]
     out = [v / z for v, z in zip(v_oc, zr)]  # ABCG: each sequence through its R_f
     if fault_type == "ABC":
-        out[0] = 0.0 * out[0]  # a floating star carries no zero sequence
+        out[0] = 0j  # a floating star carries no zero sequence
     return out
 
 
@@ -180,8 +180,8 @@ def unbalanced_network(system: TestSystem, fault_type: str, m_f: float, r_f_ohm:
         i_k: Any
         if current is not None and k > 0:
             i_k = np.asarray(current[k - 1], dtype=complex)
-            z_th.append(z_remote[k] + 0.0 * i_k)
-            share.append(0.0 * i_k)
+            z_th.append(z_remote[k])
+            share.append(0j)
         else:
             if current is not None:  # the zero sequence behind a current source: the transformer's leakage
                 z_src, e_k = zt, 0j
