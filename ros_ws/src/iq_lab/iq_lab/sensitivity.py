@@ -183,11 +183,12 @@ def _designs_section(rows: Sequence[Mapping[str, Any]], varied: Sequence[str]) -
     if not design_dims:
         return out + ["The study varies no design dimension (only the fault): one design, judged in the table "
                       "above.", ""]
+
     def covered(judged: Sequence[Mapping[str, Any]]) -> bool:
         """Each IQ element judged on an internal and on an external fault at least: a design run against
         one fault only (a design that samples the fault too) says nothing of both properties."""
-        return all(any(_element(r) == e and r["expected"] == DEPENDABILITY for r in judged) and
-                   any(_element(r) == e and r["expected"] in SECURITY for r in judged) for e in IQ_ELEMENTS)
+        seen = {(_element(r), r["expected"] == DEPENDABILITY) for r in judged}  # judged: internal or external
+        return all((e, internal) in seen for e in IQ_ELEMENTS for internal in (True, False))
 
     good, judged_designs = [], 0
     for design, rs in by_design.items():
@@ -239,12 +240,14 @@ def write_report(source: Path, out_dir: Path) -> Path:
         lines += [f"{len(refused)} cases were not simulated and are left out below (the design space includes "
                   "points the simulator refuses):", ""]
         lines += [f"- {n} × {why} (e.g. {example[why]})" for why, n in reasons.most_common(8)] + [""]
-    judged = _judged(rows)
-    elements = sorted({_element(r) for r in judged})
+    by_element: dict[str, list[Mapping[str, Any]]] = defaultdict(list)
+    for r in _judged(rows):
+        by_element[_element(r)].append(r)
+    elements = sorted(by_element)
     lines += ["## Dependability and security", "", "| element | dependability | internal cases | security | "
               "external cases |", "|---|---|---|---|---|"]
     for e in elements:
-        rs = [r for r in judged if _element(r) == e]
+        rs = by_element[e]
         internal = [r for r in rs if r["expected"] == DEPENDABILITY]
         external = [r for r in rs if r["expected"] in SECURITY]
         lines.append(f"| {e} | {_rate(internal, 'correct trip'):.3f} | {len(internal)} | "
@@ -257,7 +260,7 @@ def write_report(source: Path, out_dir: Path) -> Path:
               "", "| element | " + " | ".join(varied) + " |", "|---|" + "---|" * len(varied)]
     ranking: dict[str, list[tuple[float, str]]] = {}
     for e in elements:
-        rs = [r for r in judged if _element(r) == e]
+        rs = by_element[e]
         y = np.array([r["verdict"] in WRONG for r in rs], dtype=float)
         s = {n: first_order_index([r[n] for r in rs], y) for n in varied}
         ranking[e] = sorted(((v, n) for n, v in s.items() if math.isfinite(v)), reverse=True)
@@ -265,7 +268,7 @@ def write_report(source: Path, out_dir: Path) -> Path:
                      + " |")
     lines += [""]
     for e in elements:
-        rs = [r for r in judged if _element(r) == e]
+        rs = by_element[e]
         stem = e.replace("/", "_").replace(".", "_")
         if varied:
             _pd_figure(e, rs, varied, out_dir / f"pd_{stem}.png")
