@@ -13,7 +13,6 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
-
 __all__ = [
     "LineData",
     "TestSystem",
@@ -240,15 +239,15 @@ def operating_point(system: TestSystem) -> OperatingPoint:
     # P rises monotonically with the load angle up to the static stability limit (< 90°); a flow below the
     # one at 0° (a reverse flow, bus 1 importing, or none: the line's losses make P(0°) slightly positive)
     # has its angle on the other side of the remote EMF's.
-    forward = p_mismatch(0.0) < 0.0
-    lo, hi = (0.0, math.radians(89.0)) if forward else (-math.radians(89.0), 0.0)
-    if p_mismatch(lo) * p_mismatch(hi) > 0.0:
-        edge = hi if forward else lo
-        most = p_mismatch(edge) / system.s_base_va + system.p_prefault_pu
+    at_zero = p_mismatch(0.0)
+    edge = math.radians(89.0) if at_zero < 0.0 else -math.radians(89.0)
+    at_edge = p_mismatch(edge)
+    if at_zero * at_edge > 0.0:
+        most = at_edge / system.s_base_va + system.p_prefault_pu
         raise ValueError(f"no pre-fault operating point: P = {system.p_prefault_pu:g} pu is beyond what the line "
                          f"and the grid carry at |V_bus1| = {system.v_bus1_pu:g} pu ({most:.2f} pu at a load angle "
                          f"of {math.degrees(edge):.0f}°; SIR_g {system.sir_grid:g}, {system.line.length_km:g} km)")
-    delta = _bisect(p_mismatch, lo, hi)
+    delta = _bisect(p_mismatch, min(0.0, edge), max(0.0, edge))
     v1, i1, v2 = state(delta)
     s1 = 3.0 * v1 * i1.conjugate()
     e_source = v1 + (system.z_source_ohm + system.z_transformer_ohm) * i1

@@ -71,7 +71,8 @@ def _spawn(spec: ProcessSpec, respawned: bool = False, declared: str = "") -> su
 
 def _declared(path: str) -> int | None:
     try:
-        return int(open(path).read().strip())
+        with open(path) as f:
+            return int(f.read().strip())
     except (OSError, ValueError):
         return None
 

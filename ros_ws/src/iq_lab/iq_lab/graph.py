@@ -92,8 +92,8 @@ def goose_blocks(relays: Sequence[Relay]) -> list[str]:
 def ied_wire_nodes(iface: str, profile: str, epoch_ns: int, relays: Sequence[Relay], batch_samples: int,
                    pcap: str | None = None, remaps: tuple[tuple[str, str], ...] = ()) -> list[NodeSpec]:
     """The IED's ends of the process bus: the sv_subscriber (the stream PROCESS_BUS_SV_ID on `iface`, its
-    counter from `epoch_ns`, ready once every relay listens and has said it hears it), the goose_publisher of the relays' trips and,
-    with `pcap`, the wire's recorder."""
+    counter from `epoch_ns`, ready once every relay listens and has said it hears it), the goose_publisher of
+    the relays' trips and, with `pcap`, the wire's recorder."""
     out = [NodeSpec("sv_subscriber", "iq_relay.nodes.sv_subscriber", params=dict(
                interface=iface, profile=profile, sv_id=PROCESS_BUS_SV_ID, epoch_ns=epoch_ns,
                batch_samples=batch_samples, expect_subscribers=len(relays),

@@ -52,8 +52,7 @@ from iq_relay.line import LAB_LINE, ProtectedLine, nominal_fs_hz
 # Ctrl-C handled, before those imports take their seconds (tests/test_cli_failures.py).
 
 __all__ = ["SettingsFileError", "DEFAULT_RELAYS_FILE", "default_relays_file", "load_relays", "relays_of", "derive",
-           "dump",
-           "relays_frequency", "main"]
+           "dump", "relays_frequency", "main"]
 
 NOMINAL_FREQUENCIES = (50.0, 60.0)  # the power systems' nominal frequencies (IEC 60038)
 RATIO_RANGE = (1.0, 1e5)  # a VT or CT steps down (1: primary values); 1150 kV / 110 V is about 1e4

@@ -52,8 +52,7 @@ from iq_common.iec61850 import _ber, _frame
 
 __all__ = ["SvConfigError", "SvDecodeError", "SvEncodeError", "SvProfile", "PROFILES", "profile_rate_hz", "SvConfig",
            "SvEncoder", "SvAsdu", "SvFrame", "decode_sv", "SvStreamDecoder", "to_counts", "from_counts", "DATA_SET",
-           "N_CHANNELS",
-           "CURRENT_A_PER_COUNT", "VOLTAGE_V_PER_COUNT", "INT32_MIN", "INT32_MAX", "DEFAULT_SV_DST_MAC",
+           "N_CHANNELS", "CURRENT_A_PER_COUNT", "VOLTAGE_V_PER_COUNT", "INT32_MIN", "INT32_MAX", "DEFAULT_SV_DST_MAC",
            "SMP_SYNCH_NONE", "SMP_SYNCH_LOCAL", "SMP_SYNCH_GLOBAL",
            "VALIDITY_MASK", "VALIDITY_GOOD", "VALIDITY_INVALID", "VALIDITY_QUESTIONABLE", "OVERFLOW", "OUT_OF_RANGE",
            "BAD_REFERENCE", "OSCILLATORY", "FAILURE", "OLD_DATA", "INCONSISTENT", "INACCURATE",
