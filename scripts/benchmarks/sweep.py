@@ -179,7 +179,7 @@ def bench_startup(out: Path, runs: int = 3) -> None:
     cumulative = {}
     for line in done.stderr.splitlines():  # "import time: self [us] | cumulative | imported package"
         parts = [p.strip() for p in line.split("|")]
-        if len(parts) == 3 and parts[1].isdigit() and not parts[2].startswith(" "):
+        if len(parts) == 3 and parts[1].isdigit():
             cumulative[parts[2]] = int(parts[1]) / 1e6
     top = {name: round(cumulative[name], 3) for name in ("numba", "scipy", "numpy", "grid_sim.emt", "grid_sim.simulate")
            if name in cumulative}
